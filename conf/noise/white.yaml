@@ -1,0 +1,1 @@
+_target_: tripose.augment.background.WhiteNoise

@@ -1,0 +1,23 @@
+# tripose training: `python -m tripose.train [+experiment=NAME] [key=value ...]`
+defaults:
+  - _self_
+  - data: toy
+  - views: default
+  - patch: default
+  - noise: fractal
+  - model: wohlhart
+  - loss: dynamic
+  - optimizer: adam
+  - trainer: cpu
+  - callbacks: default
+  - logger: tensorboard
+  - paths: default
+  - hydra: default
+
+task_name: train
+seed: 0
+# Resume from a checkpoint (e.g. <run>/checkpoints/last.ckpt).
+ckpt_path: null
+# Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
+test_best: true
+retrieval_backend: auto

@@ -1,0 +1,9 @@
+_target_: lightning.Trainer
+accelerator: cpu
+devices: 1
+max_epochs: 20
+log_every_n_steps: 10
+check_val_every_n_epoch: 1
+num_sanity_val_steps: 0
+enable_model_summary: false
+default_root_dir: ${paths.output_dir}

@@ -1,0 +1,1 @@
+"""Online augmentations: background fills and (later) in-plane rotation."""

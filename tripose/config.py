@@ -1,0 +1,66 @@
+"""Config checks run before anything renders, and the resolvers the configs use."""
+from __future__ import annotations
+
+import math
+
+from omegaconf import DictConfig, OmegaConf
+
+from tripose.data.patches import check_channels
+from tripose.models.descriptor import _conv_out
+
+
+class ConfigError(ValueError):
+    """A config value is invalid; the message names the key."""
+
+
+def _in_channels(channels) -> int:
+    return check_channels(list(channels))
+
+
+OmegaConf.register_new_resolver("tripose.in_channels", _in_channels, replace=True)
+
+
+def validate(cfg: DictConfig) -> None:
+    """Checks the values that would otherwise fail late (after rendering) or silently.
+
+    Raises:
+        ConfigError: naming the offending key.
+    """
+    try:
+        check_channels(list(cfg.patch.channels))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    size = cfg.patch.size
+    if not isinstance(size, int) or _conv_out(size) < 1:
+        raise ConfigError(f"patch.size={size} is too small for the network (needs an integer >= 20)")
+    if not cfg.patch.cube > 0:
+        raise ConfigError(f"patch.cube must be > 0 metres, got {cfg.patch.cube}")
+    if cfg.patch.render_scale < 1:
+        raise ConfigError(f"patch.render_scale must be >= 1, got {cfg.patch.render_scale}")
+    if cfg.model.descriptor_dim < 1:
+        raise ConfigError(f"model.descriptor_dim must be >= 1, got {cfg.model.descriptor_dim}")
+    kind = cfg.loss.kind
+    if kind not in ("static", "dynamic"):
+        raise ConfigError(f"loss.kind must be 'static' or 'dynamic', got {kind!r}")
+    if kind == "dynamic" and not cfg.loss.margin > math.pi:
+        raise ConfigError(f"loss.margin is the dynamic margin's different-object constant n and must be > pi, got {cfg.loss.margin}")
+    if kind == "static" and not cfg.loss.margin > 0:
+        raise ConfigError(f"loss.margin must be > 0, got {cfg.loss.margin}")
+    if not cfg.loss.margin_scale > 0:
+        raise ConfigError(f"loss.margin_scale must be > 0, got {cfg.loss.margin_scale}")
+    if cfg.data.num_objects < 1:
+        raise ConfigError(f"data.num_objects must be >= 1, got {cfg.data.num_objects}")
+    for key in ("batch_size", "steps_per_epoch", "val_per_object", "test_per_object"):
+        if cfg.data[key] < 1:
+            raise ConfigError(f"data.{key} must be >= 1, got {cfg.data[key]}")
+    if not 0 <= cfg.data.p_same_object <= 1:
+        raise ConfigError(f"data.p_same_object must be in [0, 1], got {cfg.data.p_same_object}")
+    v = cfg.views
+    if v.db_level < 0 or v.train_level < 0:
+        raise ConfigError("views.db_level and views.train_level must be >= 0")
+    if not v.inplane_step > 0 or v.inplane_max < 0:
+        raise ConfigError("views.inplane_step must be > 0 and views.inplane_max >= 0")
+    if not v.distance > cfg.patch.cube / 2:
+        raise ConfigError(f"views.distance={v.distance} must exceed half of patch.cube={cfg.patch.cube}")
+    if cfg.trainer.max_epochs is not None and cfg.trainer.max_epochs < 1:
+        raise ConfigError(f"trainer.max_epochs must be >= 1, got {cfg.trainer.max_epochs}")

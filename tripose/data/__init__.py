@@ -1,0 +1,1 @@
+"""Data: dataset adapters, patches, cached sets, online triplets and the datamodule."""

@@ -1,0 +1,141 @@
+"""LightningDataModule: prepared sets in memory, online triplet batches, eval loaders.
+
+Everything runs in the main process (``num_workers=0``): sets are rendered once and cached,
+and a batch is a few tensor gathers and a background fill, cheaper than a worker hand-off.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, Dataset, IterableDataset
+
+from tripose.augment.background import fill
+from tripose.data.patches import check_channels, to_input
+from tripose.data.sets import PatchSpec, SampleSet, TestSpec, ViewSpec, build_sets, summary
+from tripose.data.triplets import TripletSampler
+
+
+class TripletBatches(IterableDataset):
+    """``steps`` online batches per epoch of ``batch`` triplets, anchors on filled backgrounds."""
+
+    def __init__(self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background, channels: Sequence[str], batch: int, steps: int) -> None:
+        self.train, self.db, self.sampler = train, db, sampler
+        self.background, self.channels, self.batch, self.steps = background, list(channels), batch, steps
+
+    def __len__(self) -> int:
+        return self.steps
+
+    def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
+        for _ in range(self.steps):
+            yield self.make_batch()
+
+    def make_batch(self) -> dict[str, torch.Tensor]:
+        """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers; plus objects and poses."""
+        a, p, k = self.sampler.sample(self.batch)
+        tr, db = self.train, self.db
+        rgb_a = tr.rgb[a].float() / 255
+        depth_a = tr.depth[a].float()
+        bg = self.background(self.batch, rgb_a.shape[-1], self.sampler.generator)
+        if bg is not None:
+            rgb_a, depth_a = fill(rgb_a, depth_a, tr.mask[a], *bg)
+        rgb = torch.cat([rgb_a, db.rgb[p].float() / 255, db.rgb[k].float() / 255])
+        depth = torch.cat([depth_a, db.depth[p].float(), db.depth[k].float()])
+        return {
+            "x": to_input(rgb, depth, self.channels),
+            "obj_anchor": tr.obj[a], "obj_pusher": db.obj[k],
+            "q_anchor": tr.q[a], "q_pusher": db.q[k],
+        }
+
+
+class EvalBatches(Dataset):
+    """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4)."""
+
+    def __init__(self, samples: SampleSet, channels: Sequence[str], batch: int = 512) -> None:
+        self.s, self.channels, self.batch = samples, list(channels), batch
+
+    def __len__(self) -> int:
+        return (len(self.s) + self.batch - 1) // self.batch
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        sl = slice(i * self.batch, (i + 1) * self.batch)
+        x = to_input(self.s.rgb[sl].float() / 255, self.s.depth[sl].float(), self.channels)
+        return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl]}
+
+
+class TriposeDataModule(L.LightningDataModule):
+    """Sets, triplets and loaders for one object source.
+
+    Validation and test loaders come in pairs: index 0 gives the templates (S_db) to embed,
+    index 1 the queries (val or test samples) to match against them.
+
+    Args:
+        objects: an object source with ``names``, ``key()`` and ``meshes()``.
+        views, patch, val, test: set specifications.
+        channels: input channels, e.g. ``["rgb", "depth"]``.
+        background: training background generator (``augment.background``).
+        batch_size: triplets per step.
+        steps_per_epoch: online batches per epoch.
+        p_same_object: probability that a pusher shows the anchor's object.
+        cache_dir: where prepared sets are cached.
+        seed: triplet and background seed.
+        eval_batch_size: patches per eval batch.
+    """
+
+    def __init__(
+        self,
+        objects,
+        views: ViewSpec,
+        patch: PatchSpec,
+        val: TestSpec,
+        test: TestSpec,
+        channels: Sequence[str],
+        background,
+        batch_size: int = 100,
+        steps_per_epoch: int = 100,
+        p_same_object: float = 0.5,
+        cache_dir: str = ".cache/tripose",
+        seed: int = 0,
+        eval_batch_size: int = 512,
+    ) -> None:
+        super().__init__()
+        check_channels(channels)
+        if batch_size < 1:
+            raise ValueError(f"data.batch_size must be >= 1, got {batch_size}")
+        if steps_per_epoch < 1:
+            raise ValueError(f"data.steps_per_epoch must be >= 1, got {steps_per_epoch}")
+        self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
+        self.channels, self.background = list(channels), background
+        self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
+        self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
+        self.sets: dict[str, SampleSet] | None = None
+        self.cache_hits: dict[str, bool] = {}
+        self._sampler: TripletSampler | None = None
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.objects.names)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.sets is not None:
+            return
+        self.sets, self.cache_hits = build_sets(
+            self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec, self.cache_dir
+        )
+        print(summary(self.sets, self.names, self.cache_hits))
+        db, tr = self.sets["db"], self.sets["train"]
+        self._sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.seed)
+
+    def train_dataloader(self) -> DataLoader:
+        ds = TripletBatches(self.sets["train"], self.sets["db"], self._sampler, self.background, self.channels, self.batch_size, self.steps_per_epoch)
+        return DataLoader(ds, batch_size=None, num_workers=0)
+
+    def _pair(self, query: str) -> list[DataLoader]:
+        return [DataLoader(EvalBatches(self.sets[n], self.channels, self.eval_batch_size), batch_size=None, num_workers=0) for n in ("db", query)]
+
+    def val_dataloader(self) -> list[DataLoader]:
+        return self._pair("val")
+
+    def test_dataloader(self) -> list[DataLoader]:
+        return self._pair("test")

@@ -1,0 +1,148 @@
+"""Patches: the cube around the object centre cut from a view, and the network's input.
+
+A patch is cut in two steps so that random background fills can happen in between:
+:func:`extract` gives raw arrays (colour in [0, 1], depth normalised in the cube, object mask),
+:func:`to_input` standardises colour and stacks the requested channels.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from tripose.render.renderer import View
+
+#: Channel names and how many network input planes each gives.
+CHANNELS: dict[str, int] = {"rgb": 3, "depth": 1}
+
+
+@dataclass
+class RawPatch:
+    """A patch before standardisation.
+
+    Attributes:
+        rgb: (3, S, S) float32 colour in [0, 1].
+        depth: (1, S, S) float32 depth normalised to [0, 1] inside the cube (0 = front face,
+            1 = back face, beyond or missing = 1).
+        mask: (1, S, S) bool object pixels.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+
+
+def check_channels(channels: Sequence[str]) -> int:
+    """Validates channel names; returns the number of input planes."""
+    if len(channels) == 0:
+        raise ValueError("patch.channels must name at least one of " + ", ".join(CHANNELS))
+    for c in channels:
+        if c not in CHANNELS:
+            raise ValueError(f"patch.channels: unknown channel {c!r}; choose from {sorted(CHANNELS)}")
+    if len(set(channels)) != len(channels):
+        raise ValueError(f"patch.channels: repeated channel in {list(channels)}")
+    return sum(CHANNELS[c] for c in channels)
+
+
+def cube_window(K: np.ndarray, center: np.ndarray, cube: float) -> tuple[float, float, float, float]:
+    """Image window (u0, v0, u1, v1) in continuous pixel coordinates of the cube's front face.
+
+    Args:
+        K: (3, 3) intrinsics.
+        center: (3,) object centre in the camera frame, metres.
+        cube: cube side in metres.
+    """
+    u, v = (K[:2, :2] @ (center[:2] / center[2])) + K[:2, 2]
+    hx = K[0, 0] * cube / 2 / center[2]
+    hy = K[1, 1] * cube / 2 / center[2]
+    return u - hx, v - hy, u + hx, v + hy
+
+
+def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64) -> RawPatch:
+    """Cuts the ``cube``-metre cube around ``center`` out of ``view`` as a ``size`` patch.
+
+    The window is warped to an integer multiple of ``size`` with bilinear sampling, then
+    area-averaged down, which anti-aliases large windows. Depth is averaged over valid
+    pixels only, so missing depth (0) never drags an edge towards the camera.
+
+    Args:
+        view: the image; depth in metres, 0 = missing.
+        center: (3,) object centre, camera frame, metres.
+        cube: cube side in metres.
+        size: patch side in pixels.
+    """
+    if center[2] <= cube / 2:
+        raise ValueError(f"object centre at z={center[2]:.3f} m is inside the near half of the cube")
+    u0, v0, u1, v1 = cube_window(view.K, center, cube)
+    k = max(1, math.ceil(max(u1 - u0, v1 - v0) / size))
+    big = size * k
+    sx, sy = big / (u1 - u0), big / (v1 - v0)
+    # Output pixel centre j sits at continuous input coordinate u0 + (j + 0.5) / s.
+    A = np.array([[sx, 0.0, -u0 * sx - 0.5], [0.0, sy, -v0 * sy - 0.5]])
+    flags = cv2.INTER_LINEAR
+    warp = lambda img: cv2.warpAffine(img, A, (big, big), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # noqa: E731
+    rgb = warp(view.rgb.astype(np.float32) / 255.0)
+    depth = view.depth.astype(np.float32)
+    valid = (depth > 0).astype(np.float32)
+    # Nearest for depth: bilinear across a depth edge invents surfaces that do not exist.
+    flags = cv2.INTER_NEAREST
+    d = warp(depth)
+    vd = warp(valid)
+    m = warp(view.mask.astype(np.float32))
+    area = lambda img: cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA) if k > 1 else img  # noqa: E731
+    rgb, m = area(rgb), area(m)
+    dsum, vsum = area(d * vd), area(vd)
+    d = np.where(vsum > 1e-6, dsum / np.maximum(vsum, 1e-6), 0.0)
+    return RawPatch(
+        rgb=np.ascontiguousarray(rgb.transpose(2, 0, 1), np.float32),
+        depth=normalize_depth(d, float(center[2]), cube)[None],
+        mask=(m > 0.5)[None],
+    )
+
+
+def normalize_depth(depth: np.ndarray, z_center: float, cube: float) -> np.ndarray:
+    """Maps metric depth to [0, 1] across the cube; outside and missing (0) clip to 1 (far)."""
+    z = (depth - (z_center - cube / 2)) / cube
+    return np.where(depth > 0, np.clip(z, 0.0, 1.0), 1.0).astype(np.float32)
+
+
+def standardize_rgb(rgb: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
+    """Zero mean, unit variance over each patch's colour (all three planes together).
+
+    Standardising the planes jointly keeps hue while removing brightness and contrast.
+
+    Args:
+        rgb: (B, 3, S, S) colour.
+
+    Returns:
+        (B, 3, S, S) standardised colour.
+    """
+    mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
+    std = rgb.std(dim=(1, 2, 3), keepdim=True)
+    return (rgb - mean) / (std + eps)
+
+
+def to_input(rgb: torch.Tensor, depth: torch.Tensor, channels: Sequence[str]) -> torch.Tensor:
+    """Stacks the network input in the order of ``channels``.
+
+    Args:
+        rgb: (B, 3, S, S) colour in [0, 1].
+        depth: (B, 1, S, S) normalised depth in [0, 1].
+        channels: channel names from :data:`CHANNELS`.
+
+    Returns:
+        (B, C, S, S) float32 input.
+    """
+    parts = []
+    for c in channels:
+        if c == "rgb":
+            parts.append(standardize_rgb(rgb.float()))
+        elif c == "depth":
+            parts.append(depth.float())
+        else:
+            raise ValueError(f"patch.channels: unknown channel {c!r}")
+    return torch.cat(parts, dim=1)

@@ -1,0 +1,234 @@
+"""The sample sets: S_db (templates), S_train (fine synthetic views) and rendered val/test sets.
+
+All views are rendered on the optical axis at a LineMOD-like camera, directly at the crop
+window of the object's cube (see :func:`tripose.geometry.camera.crop_intrinsics`), then cut
+into patches by :func:`tripose.data.patches.extract`.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import trimesh
+from tqdm.auto import tqdm
+
+from tripose.augment.background import SmoothColour, fill
+from tripose.data.cache import load_or_build
+from tripose.data.patches import extract
+from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
+from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.geometry.sampling import hemisphere_viewpoints, inplane_angles, random_hemisphere_viewpoints
+
+
+@dataclass(frozen=True)
+class ViewSpec:
+    """Viewpoints of the synthetic sets (config group ``views``).
+
+    Attributes:
+        db_level: icosphere subdivisions of the template database (2 = 162 vertices).
+        train_level: icosphere subdivisions of the training views (3 = 642 vertices).
+        inplane: whether training views include the in-plane rotations (templates always do).
+        inplane_max: largest in-plane angle, degrees.
+        inplane_step: step between in-plane angles, degrees.
+        distance: camera distance to the object centre, metres.
+    """
+
+    db_level: int = 2
+    train_level: int = 3
+    inplane: bool = True
+    inplane_max: float = 45.0
+    inplane_step: float = 15.0
+    distance: float = 0.6
+
+
+@dataclass(frozen=True)
+class PatchSpec:
+    """Patch geometry (config group ``patch``): side in pixels, cube side in metres, and the
+    render supersampling factor (views are rendered at ``size * render_scale``)."""
+
+    size: int = 64
+    cube: float = 0.4
+    render_scale: int = 2
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """Random off-grid views for val/test: per-object count, seed, distance jitter (fraction)."""
+
+    per_object: int = 100
+    seed: int = 1000
+    distance_jitter: float = 0.1
+
+
+@dataclass
+class SampleSet:
+    """Patches of one set, as tensors.
+
+    Attributes:
+        rgb: (N, 3, S, S) uint8 colour.
+        depth: (N, 1, S, S) float16 normalised depth in [0, 1].
+        mask: (N, 1, S, S) bool object pixels.
+        obj: (N,) int64 object index (0-based, into the object list).
+        q: (N, 4) float32 object-to-camera rotation, quaternion (w, x, y, z).
+    """
+
+    rgb: torch.Tensor
+    depth: torch.Tensor
+    mask: torch.Tensor
+    obj: torch.Tensor
+    q: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.obj)
+
+    @classmethod
+    def from_arrays(cls, a: dict[str, np.ndarray]) -> SampleSet:
+        return cls(**{k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")})
+
+    def counts(self, num_objects: int) -> list[int]:
+        """Samples per object index."""
+        return torch.bincount(self.obj, minlength=num_objects).tolist()
+
+
+def grid_rotations(level: int, inplane: bool, inplane_max: float, inplane_step: float) -> np.ndarray:
+    """Object-to-camera rotations of the icosphere grid x in-plane angles; (N, 3, 3)."""
+    angles = inplane_angles(inplane_max, inplane_step) if inplane else np.zeros(1)
+    return np.stack([look_at_rotation(v, a) for v in hemisphere_viewpoints(level) for a in angles])
+
+
+def random_rotations(n: int, inplane_max: float, rng: np.random.Generator) -> np.ndarray:
+    """Off-grid rotations: uniform upper-hemisphere viewpoints, uniform in-plane angles; (n, 3, 3)."""
+    vs = random_hemisphere_viewpoints(n, rng)
+    angles = rng.uniform(-np.deg2rad(inplane_max), np.deg2rad(inplane_max), size=n)
+    return np.stack([look_at_rotation(v, a) for v, a in zip(vs, angles)])
+
+
+def render_patches(
+    renderer: object,
+    meshes: Sequence[trimesh.Trimesh],
+    rotations: Sequence[np.ndarray],
+    distances: Sequence[np.ndarray],
+    patch: PatchSpec,
+    desc: str,
+) -> dict[str, np.ndarray]:
+    """Renders every mesh at its rotations and distances and cuts the patches.
+
+    Args:
+        renderer: a :class:`tripose.render.renderer.Renderer` of side ``size * render_scale``.
+        meshes: the objects, metres.
+        rotations: per object, (N_o, 3, 3) object-to-camera rotations.
+        distances: per object, (N_o,) distances of the object centre on the optical axis.
+
+    Returns:
+        Arrays as in :class:`SampleSet`.
+    """
+    side = patch.size * patch.render_scale
+    rgb, depth, mask, obj, quat = [], [], [], [], []
+    for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
+        renderer.set_mesh(mesh)
+        for R, d in tqdm(zip(Rs, ds), total=len(Rs), desc=f"render {desc} obj {o}", leave=False):
+            t = np.array([0.0, 0.0, float(d)])
+            half = LINEMOD_K[0, 0] * patch.cube / 2 / d
+            K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+            p = extract(renderer.render(K, R, t), t, patch.cube, patch.size)
+            rgb.append(np.round(p.rgb * 255).astype(np.uint8))
+            depth.append(p.depth.astype(np.float16))
+            mask.append(p.mask)
+        obj.append(np.full(len(Rs), o, np.int64))
+        quat.append(matrix_to_quaternion(Rs).astype(np.float32))
+    return {
+        "rgb": np.stack(rgb), "depth": np.stack(depth), "mask": np.stack(mask),
+        "obj": np.concatenate(obj), "q": np.concatenate(quat),
+    }
+
+
+def fill_backgrounds(arrays: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
+    """Pastes :class:`SmoothColour` backgrounds behind every patch (for val/test sets)."""
+    g = torch.Generator().manual_seed(seed)
+    rgb = torch.from_numpy(arrays["rgb"]).float() / 255
+    depth = torch.from_numpy(arrays["depth"]).float()
+    mask = torch.from_numpy(arrays["mask"])
+    bg_rgb, bg_depth = SmoothColour()(len(rgb), rgb.shape[-1], g)
+    rgb, depth = fill(rgb, depth, mask, bg_rgb, bg_depth)
+    return {**arrays, "rgb": (rgb * 255).round().to(torch.uint8).numpy(), "depth": depth.half().numpy()}
+
+
+def build_sets(
+    meshes: Sequence[trimesh.Trimesh],
+    objects_key: dict,
+    views: ViewSpec,
+    patch: PatchSpec,
+    val: TestSpec,
+    test: TestSpec,
+    cache_dir: str,
+) -> tuple[dict[str, SampleSet], dict[str, bool]]:
+    """Prepares (or loads from the cache) the db, train, val and test sets.
+
+    Args:
+        meshes: the objects, metres, centred on their cube centre.
+        objects_key: what identifies the objects in the cache key (source, count, seed...).
+        views, patch, val, test: the set specifications.
+        cache_dir: cache folder.
+
+    Returns:
+        ({name: set}, {name: served from cache}).
+    """
+    renderer = None
+
+    def get_renderer():  # opened only on a cache miss: a full cache hit touches no OpenGL
+        nonlocal renderer
+        if renderer is None:
+            from tripose.render.renderer import Renderer
+
+            side = patch.size * patch.render_scale
+            renderer = Renderer(side, side)
+        return renderer
+
+    n = len(meshes)
+    base = {"objects": objects_key, "patch": asdict(patch)}
+    d0 = views.distance
+
+    def grid(level: int, inplane: bool):
+        Rs = grid_rotations(level, inplane, views.inplane_max, views.inplane_step)
+        return [Rs] * n, [np.full(len(Rs), d0)] * n
+
+    def rand(spec: TestSpec):
+        rng = np.random.default_rng(spec.seed)
+        Rs = [random_rotations(spec.per_object, views.inplane_max, rng) for _ in range(n)]
+        ds = [d0 * (1 + rng.uniform(-spec.distance_jitter, spec.distance_jitter, spec.per_object)) for _ in range(n)]
+        return Rs, ds
+
+    plans = {
+        "db": ({"level": views.db_level, "inplane": True}, lambda: grid(views.db_level, True), None),
+        "train": ({"level": views.train_level, "inplane": views.inplane}, lambda: grid(views.train_level, views.inplane), None),
+        "val": (asdict(val), lambda: rand(val), val.seed + 1),
+        "test": (asdict(test), lambda: rand(test), test.seed + 1),
+    }
+    sets, hits = {}, {}
+    try:
+        for name, (extra, poses, bg_seed) in plans.items():
+            spec = {**base, "set": name, "views": {**asdict(views), **extra}}
+
+            def build(poses=poses, bg_seed=bg_seed, name=name):
+                Rs, ds = poses()
+                a = render_patches(get_renderer(), meshes, Rs, ds, patch, name)
+                return fill_backgrounds(a, bg_seed) if bg_seed is not None else a
+
+            arrays, hits[name] = load_or_build(cache_dir, name, spec, build)
+            sets[name] = SampleSet.from_arrays(arrays)
+    finally:
+        if renderer is not None:
+            renderer.close()
+    return sets, hits
+
+
+def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bool] | None = None) -> str:
+    """A table of samples per set and per object."""
+    head = f"{'set':<6} {'total':>6}  " + " ".join(f"{n[:10]:>10}" for n in names)
+    rows = [head]
+    for k, s in sets.items():
+        src = "" if hits is None else ("  (cache)" if hits.get(k) else "  (rendered)")
+        rows.append(f"{k:<6} {len(s):>6}  " + " ".join(f"{c:>10}" for c in s.counts(len(names))) + src)
+    return "\n".join(rows)

@@ -1,0 +1,82 @@
+"""Online triplet sampling: anchor from S_train, puller and pusher from S_db."""
+from __future__ import annotations
+
+import torch
+
+from tripose.geometry.quaternion import quaternion_angle
+
+
+def nearest_templates(train_obj: torch.Tensor, train_q: torch.Tensor, db_obj: torch.Tensor, db_q: torch.Tensor) -> torch.Tensor:
+    """For every training sample, the index of the same-object template nearest in pose.
+
+    Args:
+        train_obj: (N,) object indices; train_q: (N, 4) quaternions.
+        db_obj: (M,) object indices; db_q: (M, 4) quaternions.
+
+    Returns:
+        (N,) indices into the templates.
+    """
+    out = torch.empty(len(train_obj), dtype=torch.long)
+    for o in train_obj.unique().tolist():
+        ti = (train_obj == o).nonzero().squeeze(1)
+        di = (db_obj == o).nonzero().squeeze(1)
+        if len(di) == 0:
+            raise ValueError(f"object {o} has training samples but no templates")
+        ang = quaternion_angle(train_q[ti, None, :], db_q[None, di, :])  # (n_o, m_o)
+        out[ti] = di[ang.argmin(dim=1)]
+    return out
+
+
+class TripletSampler:
+    """Draws (anchor, puller, pusher) index triplets.
+
+    The puller is the same-object template nearest to the anchor's pose; the pusher is, with
+    probability ``p_same_object``, another template of the same object (a different pose), else
+    a template of another object.
+
+    Args:
+        train_obj, train_q: the training samples' objects (N,) and quaternions (N, 4).
+        db_obj, db_q: the templates' objects (M,) and quaternions (M, 4).
+        p_same_object: probability that the pusher shows the anchor's object.
+        seed: generator seed.
+    """
+
+    def __init__(
+        self,
+        train_obj: torch.Tensor,
+        train_q: torch.Tensor,
+        db_obj: torch.Tensor,
+        db_q: torch.Tensor,
+        p_same_object: float = 0.5,
+        seed: int = 0,
+    ) -> None:
+        if not 0.0 <= p_same_object <= 1.0:
+            raise ValueError(f"data.p_same_object must be in [0, 1], got {p_same_object}")
+        self.train_obj, self.db_obj = train_obj, db_obj
+        self.puller = nearest_templates(train_obj, train_q, db_obj, db_q)
+        self.p_same = p_same_object if len(db_obj.unique()) > 1 else 1.0
+        self.generator = torch.Generator().manual_seed(seed)
+        # Templates grouped by object, for drawing pushers with plain tensor ops.
+        self._order = torch.argsort(db_obj, stable=True)
+        self._counts = torch.bincount(db_obj)
+        self._starts = torch.cumsum(self._counts, 0) - self._counts
+
+    def sample(self, batch: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Returns (anchor, puller, pusher) index tensors of shape (batch,)."""
+        g = self.generator
+        anchor = torch.randint(len(self.train_obj), (batch,), generator=g)
+        puller = self.puller[anchor]
+        obj = self.train_obj[anchor]
+        same = torch.rand(batch, generator=g) < self.p_same
+        n_obj = len(self._counts)
+        # Another object: shift by 1..n_obj-1 so it never equals the anchor's.
+        other = (obj + torch.randint(1, max(n_obj, 2), (batch,), generator=g)) % n_obj
+        push_obj = torch.where(same, obj, other)
+        cnt = self._counts[push_obj]
+        pos = (torch.rand(batch, generator=g) * cnt).long().clamp(max=cnt - 1)
+        pusher = self._order[self._starts[push_obj] + pos]
+        # A same-object pusher must not be the puller itself: step to the next template of that object.
+        clash = pusher == puller
+        pos = torch.where(clash, (pos + 1) % cnt, pos)
+        pusher = self._order[self._starts[push_obj] + pos]
+        return anchor, puller, pusher

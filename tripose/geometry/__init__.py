@@ -1,0 +1,1 @@
+"""Pure geometry: quaternions, viewpoint sampling, cameras (OpenCV convention)."""

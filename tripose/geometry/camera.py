@@ -1,0 +1,75 @@
+"""Cameras in the OpenCV convention (x right, y down, z forward); poses are object-to-camera."""
+from __future__ import annotations
+
+import numpy as np
+
+#: LineMOD / LM-O colour camera (BOP ``scene_camera.json``), 640 x 480.
+LINEMOD_K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
+LINEMOD_SIZE = (640, 480)  # (width, height)
+
+
+def look_at_rotation(viewpoint: np.ndarray, inplane: float = 0.0) -> np.ndarray:
+    """Object-to-camera rotation of a camera on ``viewpoint`` looking at the object origin.
+
+    The camera's "up" is the object's +z, projected onto the image plane (image y points down,
+    so y_cam = -up); top views, where +z is the viewing direction, fall back to the object's +y.
+    ``inplane`` then rolls the camera about its optical axis (positive = the image content turns
+    clockwise on screen, as rotating the camera counter-clockwise).
+
+    Args:
+        viewpoint: (3,) unit vector from the object to the camera, object frame.
+        inplane: in-plane angle in radians.
+
+    Returns:
+        (3, 3) rotation R with x_cam = R @ x_obj + t.
+    """
+    v = np.asarray(viewpoint, np.float64)
+    v = v / np.linalg.norm(v)
+    z = -v
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(np.dot(up, z)) > 0.999:
+        up = np.array([0.0, 1.0, 0.0])
+    y = -(up - np.dot(up, z) * z)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    R = np.stack([x, y, z])
+    return inplane_rotation(inplane) @ R
+
+
+def inplane_rotation(angle: float) -> np.ndarray:
+    """Rotation about the camera's optical axis (z) by ``angle`` radians; (3, 3)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def crop_intrinsics(K: np.ndarray, center: np.ndarray, half: float, size: int) -> np.ndarray:
+    """Intrinsics of the square window ``center +- half`` pixels of ``K``'s image, resized to ``size``.
+
+    Rendering with these intrinsics gives exactly the crop-and-resize of a full-frame render,
+    without rendering the pixels that would be thrown away.
+
+    Args:
+        K: (3, 3) intrinsics of the full image.
+        center: (2,) window centre in pixels (u, v).
+        half: half the window side in pixels.
+        size: output side in pixels.
+
+    Returns:
+        (3, 3) intrinsics of the cropped, resized image.
+    """
+    s = size / (2.0 * half)
+    x0, y0 = center[0] - half, center[1] - half
+    # Pixel i covers [i - 0.5, i + 0.5]; the window's left edge x0 lands on the crop's -0.5.
+    return np.array(
+        [
+            [K[0, 0] * s, K[0, 1] * s, (K[0, 2] - x0) * s - 0.5],
+            [0.0, K[1, 1] * s, (K[1, 2] - y0) * s - 0.5],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def project(K: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Projects camera-frame points to pixels. points (N, 3) -> (N, 2)."""
+    p = np.asarray(points, np.float64) @ K.T
+    return p[:, :2] / p[:, 2:3]

@@ -1,0 +1,82 @@
+"""Unit quaternions (w, x, y, z) and the sign-free rotation angle between them."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices to unit quaternions (w, x, y, z) with w >= 0.
+
+    Args:
+        R: (..., 3, 3) rotation matrices.
+
+    Returns:
+        (..., 4) unit quaternions.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    # Shepperd's method: pick the largest of the four candidates to avoid dividing by ~0.
+    cand = np.stack(
+        [1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1
+    )
+    k = np.argmax(cand, axis=-1)
+    s = np.sqrt(np.maximum(np.take_along_axis(cand, k[..., None], -1)[..., 0], 1e-12)) * 2
+    q = np.empty(R.shape[:-2] + (4,))
+    r = R
+    qs = [
+        np.stack([s / 4, (r[..., 2, 1] - r[..., 1, 2]) / s, (r[..., 0, 2] - r[..., 2, 0]) / s,
+                  (r[..., 1, 0] - r[..., 0, 1]) / s], -1),
+        np.stack([(r[..., 2, 1] - r[..., 1, 2]) / s, s / 4, (r[..., 0, 1] + r[..., 1, 0]) / s,
+                  (r[..., 0, 2] + r[..., 2, 0]) / s], -1),
+        np.stack([(r[..., 0, 2] - r[..., 2, 0]) / s, (r[..., 0, 1] + r[..., 1, 0]) / s, s / 4,
+                  (r[..., 1, 2] + r[..., 2, 1]) / s], -1),
+        np.stack([(r[..., 1, 0] - r[..., 0, 1]) / s, (r[..., 0, 2] + r[..., 2, 0]) / s,
+                  (r[..., 1, 2] + r[..., 2, 1]) / s, s / 4], -1),
+    ]
+    for i in range(4):
+        q = np.where((k == i)[..., None], qs[i], q)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (w, x, y, z) to rotation matrices.
+
+    Args:
+        q: (..., 4) quaternions (normalised here).
+
+    Returns:
+        (..., 3, 3) rotation matrices.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def quaternion_angle(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
+    """Sign-free rotation angle theta = 2 acos(|q1 . q2|) in radians.
+
+    Args:
+        q1: (..., 4) unit quaternions.
+        q2: (..., 4) unit quaternions, broadcastable with ``q1``.
+
+    Returns:
+        (...) angles in [0, pi].
+    """
+    dot = (q1 * q2).sum(-1).abs().clamp(max=1.0)
+    return 2 * torch.acos(dot)
+
+
+def quaternion_angle_np(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """NumPy twin of :func:`quaternion_angle` for the data-preparation side."""
+    dot = np.clip(np.abs(np.sum(np.asarray(q1) * np.asarray(q2), -1)), 0.0, 1.0)
+    return 2 * np.arccos(dot)

@@ -1,0 +1,1 @@
+"""Lightning glue: the training module and callbacks (the only Lightning code)."""

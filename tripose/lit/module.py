@@ -1,0 +1,86 @@
+"""LightningModule: triplet training and per-epoch 1-NN evaluation against the templates."""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import lightning as L
+import torch
+from torch import nn
+
+from tripose.losses.triplet import TripletPairLoss
+from tripose.metrics.pose import retrieval_metrics
+from tripose.retrieval.index import Index
+
+
+class TriposeModule(L.LightningModule):
+    """Trains a descriptor network with the triplet + pair loss; evaluates by 1-NN retrieval.
+
+    Args:
+        net: the descriptor network, (B, C, S, S) -> (B, D).
+        loss: the triplet + pair loss.
+        optimizer: a partial optimiser taking the parameters (``_partial_: true`` in Hydra).
+        names: object names, for per-object metric keys.
+        retrieval_backend: ``auto``, ``faiss`` or ``torch``.
+    """
+
+    def __init__(
+        self,
+        net: nn.Module,
+        loss: TripletPairLoss,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        names: Sequence[str] = (),
+        retrieval_backend: str = "auto",
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer"])
+        self.net, self.loss_fn, self.optimizer_factory = net, loss, optimizer
+        self.names, self.retrieval_backend = list(names), retrieval_backend
+        self._eval: dict[int, list[dict[str, torch.Tensor]]] = {}
+        self.last_metrics: dict[str, float] = {}
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        f = self.net(batch["x"])
+        fa, fp, fk = f.chunk(3)
+        out = self.loss_fn(fa, fp, fk, batch["q_anchor"], batch["q_pusher"], batch["obj_anchor"], batch["obj_pusher"])
+        b = len(fa)
+        self.log("train/loss", out["loss"], prog_bar=True, batch_size=b)
+        for k in ("triplet", "pair", "d_ij", "d_ik", "active"):
+            self.log(f"train/{k}", out[k], batch_size=b)
+        return out["loss"]
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return self.optimizer_factory(self.parameters())
+
+    # --- evaluation: loader 0 = templates, loader 1 = queries --------------------------------
+    def _eval_step(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> None:
+        self._eval.setdefault(dataloader_idx, []).append(
+            {"f": self.net(batch["x"]).float().cpu(), "obj": batch["obj"].cpu(), "q": batch["q"].cpu()}
+        )
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
+        self._eval_step(batch, dataloader_idx)
+
+    def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
+        self._eval_step(batch, dataloader_idx)
+
+    def _eval_end(self, prefix: str) -> None:
+        cat = {i: {k: torch.cat([b[k] for b in bs]) for k in bs[0]} for i, bs in self._eval.items()}
+        self._eval = {}
+        if 0 not in cat or 1 not in cat:
+            return
+        db, qs = cat[0], cat[1]
+        _, idx = Index(db["f"], self.retrieval_backend).search(qs["f"], k=1)
+        nn_i = idx[:, 0]
+        m = retrieval_metrics(db["obj"][nn_i], db["q"][nn_i], qs["obj"], qs["q"], self.names or None, prefix)
+        self.last_metrics = m
+        main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
+        self.log_dict(main, prog_bar=False, add_dataloader_idx=False)
+
+    def on_validation_epoch_end(self) -> None:
+        self._eval_end("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._eval_end("test")

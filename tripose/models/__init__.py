@@ -1,0 +1,1 @@
+"""Networks mapping patches to descriptors."""

@@ -1,0 +1,1 @@
+"""Rendering: mesh loading and the headless pyrender renderer (the only OpenGL code)."""

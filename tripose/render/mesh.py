@@ -1,0 +1,41 @@
+"""Meshes for rendering: units, colours, textures."""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+
+def load_mesh(path: str | Path, scale: float = 1.0, color: tuple[int, int, int] = (180, 180, 180)) -> trimesh.Trimesh:
+    """Loads a PLY/OBJ/glTF mesh in metres, keeping vertex colours or textures.
+
+    Args:
+        path: mesh file.
+        scale: factor to metres (0.001 for millimetre meshes such as BOP's).
+        color: plain RGB colour used when the mesh has neither colours nor a readable texture.
+
+    Returns:
+        The mesh, scaled to metres.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mesh file not found: {path}")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh raises many types; name the file in every case
+        raise ValueError(f"could not read mesh {path}: {e}") from e
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"mesh {path} has no triangles")
+    mesh.apply_scale(scale)
+    visual = mesh.visual
+    if isinstance(visual, trimesh.visual.TextureVisuals):
+        material = getattr(visual, "material", None)
+        image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
+        if image is None or visual.uv is None:
+            warnings.warn(f"mesh {path}: texture missing, using a plain colour", stacklevel=2)
+            mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
+    elif not visual.defined:
+        mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
+    return mesh

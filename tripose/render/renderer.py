@@ -1,0 +1,150 @@
+"""Headless pyrender renderer returning OpenCV-convention views.
+
+The OpenGL platform must be chosen before anything imports OpenGL, so this module sets
+``PYOPENGL_PLATFORM`` (EGL, or OSMesa when EGL is unavailable) at import time, unless the
+user already set it.
+"""
+from __future__ import annotations
+
+import ctypes.util
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+from tqdm.auto import tqdm
+
+
+def _choose_platform() -> str:
+    if os.environ.get("PYOPENGL_PLATFORM"):
+        return os.environ["PYOPENGL_PLATFORM"]
+    if ctypes.util.find_library("EGL"):
+        return "egl"
+    if ctypes.util.find_library("OSMesa"):
+        return "osmesa"
+    raise RuntimeError(
+        "No headless OpenGL platform found. Install EGL with Mesa's software renderer, e.g. "
+        "`apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2` (Debian/Ubuntu), "
+        "or OSMesa (`libosmesa6`), or set PYOPENGL_PLATFORM."
+    )
+
+
+os.environ["PYOPENGL_PLATFORM"] = _choose_platform()
+if not hasattr(np, "infty"):  # pyrender 0.1.45 still uses the alias numpy 2 removed
+    np.infty = np.inf  # type: ignore[attr-defined]
+import pyrender  # noqa: E402  (must follow the platform choice)
+
+# OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z backward).
+_CV_TO_GL = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass
+class View:
+    """One rendered (or captured) view, OpenCV convention.
+
+    Attributes:
+        rgb: (H, W, 3) uint8 colour.
+        depth: (H, W) float32 depth in metres, 0 where nothing was hit.
+        mask: (H, W) bool, the object's pixels.
+        K: (3, 3) intrinsics.
+        R: (3, 3) object-to-camera rotation.
+        t: (3,) object-to-camera translation in metres.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+
+
+class Renderer:
+    """Off-screen renderer reused across views and meshes (one GL context).
+
+    Never use it inside a forked DataLoader worker: an EGL context does not survive a fork.
+    Render in the main process and cache the arrays instead.
+
+    Args:
+        width: image width in pixels.
+        height: image height in pixels.
+        ambient: ambient light intensity in [0, 1].
+        light: intensity of the directional light attached to the camera.
+    """
+
+    def __init__(self, width: int, height: int, ambient: float = 0.35, light: float = 3.0) -> None:
+        self.width, self.height = int(width), int(height)
+        try:
+            self._r = pyrender.OffscreenRenderer(self.width, self.height)
+        except Exception as e:
+            raise RuntimeError(
+                f"Could not create a headless OpenGL context (PYOPENGL_PLATFORM="
+                f"{os.environ.get('PYOPENGL_PLATFORM')}): {e}. Install EGL + Mesa "
+                "(`apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2`) or OSMesa."
+            ) from e
+        self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[ambient] * 3)
+        self._cam_node = None
+        self._light = pyrender.DirectionalLight(color=np.ones(3), intensity=light)
+        self._light_node = self._scene.add(self._light)
+        self._mesh_node = None
+        self._mesh_key: int | None = None
+
+    def close(self) -> None:
+        """Frees the GL context."""
+        if self._r is not None:
+            self._r.delete()
+            self._r = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def set_mesh(self, mesh: trimesh.Trimesh, smooth: bool = False) -> None:
+        """Puts ``mesh`` (metres, object frame) in the scene, replacing the previous one."""
+        if self._mesh_key == id(mesh):
+            return
+        if self._mesh_node is not None:
+            self._scene.remove_node(self._mesh_node)
+        self._mesh_node = self._scene.add(pyrender.Mesh.from_trimesh(mesh, smooth=smooth))
+        self._mesh_key = id(mesh)
+
+    def render(self, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> View:
+        """Renders the current mesh at object-to-camera pose (R, t) with intrinsics K.
+
+        Returns:
+            A :class:`View` with (H, W) images at this renderer's size, black background.
+        """
+        if self._mesh_node is None:
+            raise RuntimeError("Renderer.render called before set_mesh")
+        cam = pyrender.IntrinsicsCamera(
+            fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=0.01, zfar=20.0
+        )
+        pose = np.eye(4)
+        pose[:3, :3] = R.T @ _CV_TO_GL
+        pose[:3, 3] = -R.T @ t
+        if self._cam_node is not None:
+            self._scene.remove_node(self._cam_node)
+        self._cam_node = self._scene.add(cam, pose=pose)
+        self._scene.set_pose(self._light_node, pose)
+        rgb, depth = self._r.render(self._scene, flags=pyrender.RenderFlags.RGBA)
+        depth = np.asarray(depth, np.float32)
+        mask = depth > 0
+        rgb = np.ascontiguousarray(rgb[..., :3])
+        rgb[~mask] = 0
+        return View(rgb=rgb, depth=depth, mask=mask, K=np.asarray(K, np.float64), R=np.asarray(R, np.float64), t=np.asarray(t, np.float64))
+
+    def render_many(
+        self,
+        mesh: trimesh.Trimesh,
+        K: np.ndarray,
+        poses: Iterable[tuple[np.ndarray, np.ndarray]],
+        desc: str | None = None,
+        total: int | None = None,
+    ) -> list[View]:
+        """Renders ``mesh`` at each (R, t), with a progress bar when ``desc`` is given."""
+        self.set_mesh(mesh)
+        it = tqdm(poses, desc=desc, total=total, leave=False, disable=desc is None)
+        return [self.render(K, R, t) for R, t in it]

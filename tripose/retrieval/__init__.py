@@ -1,0 +1,1 @@
+"""Nearest-neighbour retrieval of templates in descriptor space."""

@@ -1,0 +1,109 @@
+"""Training entry point: ``python -m tripose.train [+experiment=NAME] [overrides]``."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import hydra
+import lightning as L
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from tripose.config import validate
+from tripose.data.datamodule import TriposeDataModule
+from tripose.data.sets import PatchSpec, TestSpec, ViewSpec
+from tripose.lit.module import TriposeModule
+
+
+def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
+    """The datamodule described by ``cfg.data``, ``cfg.views``, ``cfg.patch`` and ``cfg.noise``."""
+    d = cfg.data
+    return TriposeDataModule(
+        objects=instantiate(d.objects),
+        views=ViewSpec(**cfg.views),
+        patch=PatchSpec(size=cfg.patch.size, cube=cfg.patch.cube, render_scale=cfg.patch.render_scale),
+        val=TestSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
+        test=TestSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
+        channels=list(cfg.patch.channels),
+        background=instantiate(cfg.noise),
+        batch_size=d.batch_size,
+        steps_per_epoch=d.steps_per_epoch,
+        p_same_object=d.p_same_object,
+        cache_dir=cfg.paths.cache_dir,
+        seed=cfg.seed,
+    )
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Writes ``data`` as JSON via a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
+    """Per-object and overall classification / angular accuracy table."""
+    cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
+    head = f"{'object':<12}" + "".join(f"{c:>16}" for c in cols)
+    rows = [head, "-" * len(head)]
+    for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
+        vals = []
+        for c in cols:
+            v = metrics.get(f"{p}/{c}", math.nan)
+            vals.append(f"{int(v):>16d}" if c == "n" and not math.isnan(v) else f"{v:>16.3f}")
+        rows.append(f"{label:<12}" + "".join(vals))
+    return "\n".join(rows)
+
+
+def run(cfg: DictConfig) -> dict[str, float]:
+    """Trains, tests, writes ``metrics.json`` into the run directory, returns the metrics."""
+    validate(cfg)
+    L.seed_everything(cfg.seed, workers=True)
+    out_dir = Path(cfg.paths.output_dir)
+    t0 = time.perf_counter()
+    dm = build_datamodule(cfg)
+    dm.setup()
+    t_prep = time.perf_counter() - t0
+    module = TriposeModule(
+        net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
+        names=dm.names, retrieval_backend=cfg.retrieval_backend,
+    )
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger))
+    t1 = time.perf_counter()
+    trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path)
+    t_fit = time.perf_counter() - t1
+    best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+    trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None, weights_only=True) \
+        if _test_takes_weights_only(trainer) else trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None)
+    metrics = {k: float(v) for k, v in module.last_metrics.items()}
+    metrics.update({
+        "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
+        "train/steps": float(trainer.global_step),
+    })
+    write_json_atomic(out_dir / "metrics.json", metrics)
+    print(format_table(metrics, dm.names))
+    print(f"metrics: {out_dir / 'metrics.json'}")
+    return metrics
+
+
+def _test_takes_weights_only(trainer: L.Trainer) -> bool:
+    import inspect
+
+    return "weights_only" in inspect.signature(trainer.test).parameters
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    metrics = run(cfg)
+    return metrics.get("test/acc_20_all")
+
+
+if __name__ == "__main__":
+    main()
