@@ -33,6 +33,8 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         batch_size=d.batch_size,
         steps_per_epoch=d.steps_per_epoch,
         p_same_object=d.p_same_object,
+        near_k=d.near_k,
+        p_near=d.p_near,
         cache_dir=cfg.paths.cache_dir,
         seed=cfg.seed,
     )

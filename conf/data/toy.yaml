@@ -10,6 +10,8 @@ objects:
 batch_size: 100          # triplets per step
 steps_per_epoch: 100     # online batches per epoch
 p_same_object: 0.5       # probability that a pusher shows the anchor's object
+near_k: 0                # same-object pushers: pool of the near_k templates nearest the anchor (0: uniform)
+p_near: 0.5              # fraction of same-object pushers drawn from that pool
 val_per_object: 30       # random off-grid views per object, validation
 test_per_object: 100     # random off-grid views per object, test
 test_seed: 1000          # val uses test_seed + 500

@@ -87,9 +87,11 @@ class FractalNoise:
             total += a * value_noise((batch, 4, size, size), min(self.base_cells * 2**o, size), generator)
             weight += a
         total /= weight
-        # Stretch each sample's values to a random contrast so flat and busy backgrounds both occur.
-        lo = torch.rand((batch, 4, 1, 1), generator=generator) * 0.5
-        hi = lo + 0.2 + torch.rand((batch, 4, 1, 1), generator=generator) * (1 - lo - 0.2)
+        # Stretch each sample's values to a random offset and contrast (per channel), so that
+        # nearly flat colours, gentle gradients and busy textures all occur.
+        span = 0.05 + 0.95 * torch.rand((batch, 4, 1, 1), generator=generator)
+        lo = torch.rand((batch, 4, 1, 1), generator=generator) * (1 - span)
+        hi = lo + span
         mn = total.amin(dim=(2, 3), keepdim=True)
         mx = total.amax(dim=(2, 3), keepdim=True)
         total = lo + (hi - lo) * (total - mn) / (mx - mn + 1e-6)

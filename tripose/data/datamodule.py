@@ -78,6 +78,7 @@ class TriposeDataModule(L.LightningDataModule):
         batch_size: triplets per step.
         steps_per_epoch: online batches per epoch.
         p_same_object: probability that a pusher shows the anchor's object.
+        near_k, p_near: near-pose pushers (see :class:`TripletSampler`).
         cache_dir: where prepared sets are cached.
         seed: triplet and background seed.
         eval_batch_size: patches per eval batch.
@@ -95,6 +96,8 @@ class TriposeDataModule(L.LightningDataModule):
         batch_size: int = 100,
         steps_per_epoch: int = 100,
         p_same_object: float = 0.5,
+        near_k: int = 0,
+        p_near: float = 0.5,
         cache_dir: str = ".cache/tripose",
         seed: int = 0,
         eval_batch_size: int = 512,
@@ -108,6 +111,7 @@ class TriposeDataModule(L.LightningDataModule):
         self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
         self.channels, self.background = list(channels), background
         self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
+        self.near_k, self.p_near = near_k, p_near
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
         self.cache_hits: dict[str, bool] = {}
@@ -125,7 +129,7 @@ class TriposeDataModule(L.LightningDataModule):
         )
         print(summary(self.sets, self.names, self.cache_hits))
         db, tr = self.sets["db"], self.sets["train"]
-        self._sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.seed)
+        self._sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed)
 
     def train_dataloader(self) -> DataLoader:
         ds = TripletBatches(self.sets["train"], self.sets["db"], self._sampler, self.background, self.channels, self.batch_size, self.steps_per_epoch)

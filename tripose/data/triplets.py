@@ -6,25 +6,30 @@ import torch
 from tripose.geometry.quaternion import quaternion_angle
 
 
-def nearest_templates(train_obj: torch.Tensor, train_q: torch.Tensor, db_obj: torch.Tensor, db_q: torch.Tensor) -> torch.Tensor:
-    """For every training sample, the index of the same-object template nearest in pose.
+def nearest_templates(
+    train_obj: torch.Tensor, train_q: torch.Tensor, db_obj: torch.Tensor, db_q: torch.Tensor, k: int = 1
+) -> torch.Tensor:
+    """For every training sample, the indices of the ``k`` same-object templates nearest in pose.
 
     Args:
         train_obj: (N,) object indices; train_q: (N, 4) quaternions.
         db_obj: (M,) object indices; db_q: (M, 4) quaternions.
+        k: neighbours, nearest first (clipped to the object's template count).
 
     Returns:
-        (N,) indices into the templates.
+        (N,) indices into the templates for ``k == 1``, else (N, k).
     """
-    out = torch.empty(len(train_obj), dtype=torch.long)
+    counts = torch.bincount(db_obj)
+    kk = min(k, int(counts[counts > 0].min()))
+    out = torch.empty((len(train_obj), kk), dtype=torch.long)
     for o in train_obj.unique().tolist():
         ti = (train_obj == o).nonzero().squeeze(1)
         di = (db_obj == o).nonzero().squeeze(1)
         if len(di) == 0:
             raise ValueError(f"object {o} has training samples but no templates")
         ang = quaternion_angle(train_q[ti, None, :], db_q[None, di, :])  # (n_o, m_o)
-        out[ti] = di[ang.argmin(dim=1)]
-    return out
+        out[ti] = di[ang.topk(kk, dim=1, largest=False).indices]
+    return out[:, 0] if k == 1 else out
 
 
 class TripletSampler:
@@ -32,12 +37,17 @@ class TripletSampler:
 
     The puller is the same-object template nearest to the anchor's pose; the pusher is, with
     probability ``p_same_object``, another template of the same object (a different pose), else
-    a template of another object.
+    a template of another object. Same-object pushers drawn uniformly are almost always far in
+    pose and teach nothing about fine pose; with ``near_k > 0``, a fraction ``p_near`` of them
+    is drawn from the ``near_k`` templates nearest to the anchor's pose instead (the puller
+    excluded), where the dynamic margin's small angles matter.
 
     Args:
         train_obj, train_q: the training samples' objects (N,) and quaternions (N, 4).
         db_obj, db_q: the templates' objects (M,) and quaternions (M, 4).
         p_same_object: probability that the pusher shows the anchor's object.
+        near_k: size of the near-pose pusher pool (0: uniform same-object pushers only).
+        p_near: fraction of same-object pushers drawn from that pool.
         seed: generator seed.
     """
 
@@ -48,12 +58,19 @@ class TripletSampler:
         db_obj: torch.Tensor,
         db_q: torch.Tensor,
         p_same_object: float = 0.5,
+        near_k: int = 0,
+        p_near: float = 0.5,
         seed: int = 0,
     ) -> None:
         if not 0.0 <= p_same_object <= 1.0:
             raise ValueError(f"data.p_same_object must be in [0, 1], got {p_same_object}")
+        if near_k < 0 or not 0.0 <= p_near <= 1.0:
+            raise ValueError(f"data.near_k must be >= 0 and data.p_near in [0, 1], got {near_k}, {p_near}")
         self.train_obj, self.db_obj = train_obj, db_obj
-        self.puller = nearest_templates(train_obj, train_q, db_obj, db_q)
+        near = nearest_templates(train_obj, train_q, db_obj, db_q, k=near_k + 1)
+        self.puller = near if near.ndim == 1 else near[:, 0]
+        self.near = near[:, 1:] if near.ndim == 2 and near.shape[1] > 1 else None
+        self.p_near = p_near
         self.p_same = p_same_object if len(db_obj.unique()) > 1 else 1.0
         self.generator = torch.Generator().manual_seed(seed)
         # Templates grouped by object, for drawing pushers with plain tensor ops.
@@ -79,4 +96,8 @@ class TripletSampler:
         clash = pusher == puller
         pos = torch.where(clash, (pos + 1) % cnt, pos)
         pusher = self._order[self._starts[push_obj] + pos]
+        if self.near is not None:
+            use_near = same & (torch.rand(batch, generator=g) < self.p_near)
+            j = torch.randint(self.near.shape[1], (batch,), generator=g)
+            pusher = torch.where(use_near, self.near[anchor, j], pusher)
         return anchor, puller, pusher

@@ -42,7 +42,7 @@ class TriposeModule(L.LightningModule):
         return self.net(x)
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        f = self.net(batch["x"])
+        f = self.net(batch["x"]).float()  # distances in fp32 even under bf16 autocast
         fa, fp, fk = f.chunk(3)
         out = self.loss_fn(fa, fp, fk, batch["q_anchor"], batch["q_pusher"], batch["obj_anchor"], batch["obj_pusher"])
         b = len(fa)
@@ -78,6 +78,9 @@ class TriposeModule(L.LightningModule):
         self.last_metrics = m
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False)
+        if prefix == "val" and not self.trainer.sanity_checking:
+            keys = ("classification", "acc_10", "acc_20", "acc_40", "mean_angle_err")
+            print(f"\nepoch {self.current_epoch}: " + "  ".join(f"{k}={m[f'val/{k}']:.3f}" for k in keys if f"val/{k}" in m))
 
     def on_validation_epoch_end(self) -> None:
         self._eval_end("val")

@@ -36,6 +36,8 @@ class DescriptorNet(nn.Module):
         self.head = nn.Sequential(
             nn.Flatten(), nn.Linear(7 * side * side, 256), nn.ReLU(inplace=True), nn.Linear(256, descriptor_dim)
         )
+        # channels_last runs these small convolutions ~2x faster on CPU (docs/benchmarks.md).
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Maps patches (B, C, S, S) to descriptors (B, D)."""
@@ -43,4 +45,4 @@ class DescriptorNet(nn.Module):
             raise ValueError(
                 f"DescriptorNet expects (B, {self.in_channels}, {self.patch_size}, {self.patch_size}), got {tuple(x.shape)}"
             )
-        return self.head(self.features(x))
+        return self.head(self.features(x.contiguous(memory_format=torch.channels_last)))

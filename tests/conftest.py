@@ -1,0 +1,37 @@
+"""Shared fixtures: small object sets and a composed config for fast real runs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def renderer():
+    from tripose.render.renderer import Renderer
+
+    r = Renderer(64, 64)
+    yield r
+    r.close()
+
+
+def compose(overrides: list[str] | None = None, output_dir: str | Path = "/tmp/tripose-test"):
+    """Composes conf/train.yaml outside of @hydra.main, with hydra's runtime values filled."""
+    from hydra import compose as hcompose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf, open_dict
+
+    import tripose.config  # noqa: F401  (registers the resolvers)
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = hcompose(config_name="train", overrides=overrides or [], return_hydra_config=True)
+    # Outside @hydra.main, ${hydra:...} has no runtime: pin the paths it would give.
+    with open_dict(cfg):
+        cfg.paths.root_dir = str(ROOT)
+        cfg.paths.output_dir = str(output_dir)
+        del cfg["hydra"]
+    OmegaConf.resolve(cfg)
+    return cfg

@@ -1,0 +1,70 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra.utils import instantiate
+
+from tests.conftest import ROOT, compose
+from tripose.config import ConfigError, validate
+
+GROUPS = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in (ROOT / "conf").iterdir() if p.is_dir()}
+EXPERIMENTS = GROUPS.pop("experiment")
+GROUPS.pop("hydra")
+
+
+@pytest.mark.parametrize("group,option", [(g, o) for g, opts in GROUPS.items() for o in opts])
+def test_every_group_option_composes(group, option):
+    cfg = compose([f"{group}={option}"])
+    validate(cfg)
+    assert cfg[group] is not None
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_every_experiment_composes_and_instantiates(name, tmp_path):
+    cfg = compose([f"+experiment={name}"], output_dir=tmp_path)
+    validate(cfg)
+    net = instantiate(cfg.model)
+    loss = instantiate(cfg.loss)
+    assert net.in_channels == 4 if list(cfg.patch.channels) == ["rgb", "depth"] else True
+    assert loss.kind == cfg.loss.kind
+    instantiate(cfg.noise)
+    instantiate(cfg.data.objects)
+    instantiate(cfg.optimizer)(net.parameters())
+
+
+def test_in_channels_follow_patch_channels():
+    cfg = compose(["patch.channels=[depth]"])
+    assert cfg.model.in_channels == 1
+    assert instantiate(cfg.model).in_channels == 1
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("loss.margin=3.0", "loss.margin"),
+        ("model.descriptor_dim=0", "model.descriptor_dim"),
+        ("patch.size=16", "patch.size"),
+        ("data.num_objects=0", "data.num_objects"),
+        ("views.distance=0.1", "views.distance"),
+        ("loss.margin_scale=0", "loss.margin_scale"),
+    ],
+)
+def test_bad_values_name_their_key(override, key):
+    cfg = compose([override])
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        validate(cfg)
+
+
+def test_unknown_channel_names_key():
+    with pytest.raises(Exception, match="patch.channels"):
+        compose(["patch.channels=[rgb,thermal]"])
+
+
+def test_bad_value_fails_before_rendering(tmp_path):
+    from tripose.train import run
+
+    cfg = compose(["loss.margin=2.0", f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=tmp_path)
+    with pytest.raises(ConfigError, match="loss.margin"):
+        run(cfg)
+    assert not (tmp_path / "cache").exists()

@@ -1,0 +1,140 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tripose.augment.background import FractalNoise, SmoothColour, WhiteNoise, fill
+from tripose.data.cache import cache_key, load_or_build
+from tripose.data.sets import PatchSpec, TestSpec, ViewSpec, build_sets
+from tripose.data.toy import ToyObjects, toy_mesh
+from tripose.data.triplets import TripletSampler, nearest_templates
+from tripose.geometry.quaternion import quaternion_angle
+
+
+def test_toy_objects_deterministic_sized_distinct():
+    a, b = toy_mesh(3, seed=7), toy_mesh(3, seed=7)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+    meshes = ToyObjects(6, seed=0).meshes()
+    sizes = [m.extents.max() for m in meshes]
+    assert all(0.1 - 1e-6 <= s <= 0.25 + 1e-6 for s in sizes)
+    assert len({round(float(m.volume), 8) for m in meshes}) == 6
+    for m in meshes:
+        np.testing.assert_allclose(m.bounds.mean(axis=0), 0, atol=1e-9)  # centred on the cube centre
+        assert len(np.unique(m.visual.face_colors[:, :3], axis=0)) >= 3  # coloured parts
+
+
+def test_toy_objects_not_symmetric_under_rotations():
+    # Render-free check: no 90/180 degree rotation about an axis maps the vertex cloud onto itself.
+    from scipy.spatial import cKDTree
+
+    m = toy_mesh(0, seed=0)
+    v = np.asarray(m.vertices)
+    tree = cKDTree(v)
+    for axis in np.eye(3):
+        for ang in (np.pi / 2, np.pi):
+            import trimesh
+
+            R = trimesh.transformations.rotation_matrix(ang, axis)[:3, :3]
+            d, _ = tree.query(v @ R.T)
+            assert d.mean() > 0.005
+
+
+@pytest.fixture(scope="module")
+def tiny_sets(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    args = dict(
+        meshes=ToyObjects(2, seed=0).meshes(), objects_key=ToyObjects(2, seed=0).key(),
+        views=ViewSpec(db_level=1, train_level=1, inplane_step=45.0), patch=PatchSpec(size=32, render_scale=2),
+        val=TestSpec(per_object=3, seed=5), test=TestSpec(per_object=4, seed=6), cache_dir=str(cache),
+    )
+    sets, hits = build_sets(**args)
+    return sets, hits, args, cache
+
+
+def test_sets_shapes_counts_and_ranges(tiny_sets):
+    sets, hits, args, _ = tiny_sets
+    assert not any(hits.values())
+    n_views = 26  # icosphere level 1 has 42 vertices, 26 with z >= 0
+    assert len(sets["db"]) == 2 * n_views * 3  # 3 in-plane angles at step 45
+    assert len(sets["test"]) == 8 and len(sets["val"]) == 6
+    for s in sets.values():
+        assert s.rgb.dtype == torch.uint8 and s.rgb.shape[1:] == (3, 32, 32)
+        assert 0 <= float(s.depth.min()) and float(s.depth.max()) <= 1
+        torch.testing.assert_close(s.q.norm(dim=1), torch.ones(len(s)), atol=1e-5, rtol=0)
+        assert s.mask.float().mean() > 0.02  # objects are visible
+    # test views have a non-black background, templates do not
+    bg_db = sets["db"].rgb.permute(0, 2, 3, 1)[~sets["db"].mask[:, 0]]
+    bg_test = sets["test"].rgb.permute(0, 2, 3, 1)[~sets["test"].mask[:, 0]]
+    assert bg_db.float().max() == 0 and bg_test.float().mean() > 20
+
+
+def test_second_prepare_hits_cache(tiny_sets):
+    sets, _, args, cache = tiny_sets
+    again, hits = build_sets(**args)
+    assert all(hits.values())
+    for k in sets:
+        torch.testing.assert_close(again[k].rgb, sets[k].rgb)
+    assert not list(cache.glob("*.tmp"))
+    # A value that shapes a set changes its key.
+    _, hits2 = build_sets(**{**args, "test": TestSpec(per_object=5, seed=6)})
+    assert hits2["db"] and hits2["train"] and not hits2["test"]
+
+
+def test_cache_atomic_on_failure(tmp_path):
+    def broken():
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError):
+        load_or_build(tmp_path, "x", {"a": 1}, broken)
+    assert list(tmp_path.iterdir()) == []
+    arrays, hit = load_or_build(tmp_path, "x", {"a": 1}, lambda: {"v": np.arange(3)})
+    assert not hit
+    arrays, hit = load_or_build(tmp_path, "x", {"a": 1}, broken)
+    assert hit and arrays["v"].tolist() == [0, 1, 2]
+    assert cache_key({"a": 1, "b": 2}) == cache_key({"b": 2, "a": 1}) != cache_key({"a": 1, "b": 3})
+
+
+def test_triplets_puller_nearest_pusher_rules(tiny_sets):
+    sets = tiny_sets[0]
+    tr, db = sets["train"], sets["db"]
+    near = nearest_templates(tr.obj, tr.q, db.obj, db.q)
+    assert (db.obj[near] == tr.obj).all()
+    i = 5
+    same = (db.obj == tr.obj[i]).nonzero().squeeze(1)
+    best = quaternion_angle(tr.q[i], db.q[same]).min()
+    assert quaternion_angle(tr.q[i], db.q[near[i]]) == pytest.approx(float(best), abs=1e-6)
+
+    s = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=1.0, seed=3)
+    a, p, k = s.sample(500)
+    assert (db.obj[k] == tr.obj[a]).all() and (k != p).all()
+    s0 = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=0.0, seed=3)
+    a, p, k = s0.sample(500)
+    assert (db.obj[k] != tr.obj[a]).all()
+    # seeded
+    x = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=11).sample(64)
+    y = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=11).sample(64)
+    for u, v in zip(x, y):
+        assert torch.equal(u, v)
+
+
+@pytest.mark.parametrize("gen", [WhiteNoise(), FractalNoise(), SmoothColour()])
+def test_backgrounds_fill_only_outside_mask_and_replay(gen):
+    B, S = 4, 32
+    rgb, depth = torch.zeros(B, 3, S, S), torch.ones(B, 1, S, S)
+    mask = torch.zeros(B, 1, S, S, dtype=torch.bool)
+    mask[..., 8:24, 8:24] = True
+    bg1 = gen(B, S, torch.Generator().manual_seed(1))
+    bg2 = gen(B, S, torch.Generator().manual_seed(1))
+    for u, v in zip(bg1, bg2):
+        assert torch.equal(u, v)
+    r, d = fill(rgb, depth, mask, *bg1)
+    assert (r[mask.expand_as(r)] == 0).all() and (d[mask] == 1).all()
+    assert r[~mask.expand_as(r)].std() > 0.01
+    assert 0 <= float(r.min()) and float(r.max()) <= 1 and 0 <= float(d.min()) and float(d.max()) <= 1
+
+
+def test_white_noise_statistics():
+    rgb, _ = WhiteNoise()(64, 32, torch.Generator().manual_seed(0))
+    assert float(rgb.mean()) == pytest.approx(0.5, abs=0.01)
+    assert float(rgb.var()) == pytest.approx(1 / 12, abs=0.005)

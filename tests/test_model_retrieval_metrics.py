@@ -1,0 +1,93 @@
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from tripose.metrics.pose import retrieval_metrics
+from tripose.models.descriptor import DescriptorNet
+from tripose.retrieval.index import HAVE_FAISS, Index
+
+
+@pytest.mark.parametrize("c,d,s", [(4, 32, 64), (3, 3, 64), (1, 16, 32)])
+def test_descriptor_shapes(c, d, s):
+    net = DescriptorNet(c, d, s)
+    assert net(torch.randn(5, c, s, s)).shape == (5, d)
+
+
+def test_descriptor_architecture_is_wohlhart():
+    net = DescriptorNet(4, 32, 64)
+    convs = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+    fcs = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.out_channels, m.kernel_size) for m in convs] == [(16, (8, 8)), (7, (5, 5))]
+    assert [(m.in_features, m.out_features) for m in fcs] == [(7 * 12 * 12, 256), (256, 32)]
+
+
+def test_descriptor_errors():
+    with pytest.raises(ValueError, match="descriptor_dim"):
+        DescriptorNet(4, 0, 64)
+    with pytest.raises(ValueError, match="patch.size"):
+        DescriptorNet(4, 32, 16)
+    with pytest.raises(ValueError, match="expects"):
+        DescriptorNet(4, 32, 64)(torch.randn(2, 3, 64, 64))
+
+
+def test_descriptor_gradients_flow():
+    net = DescriptorNet(4, 8, 32)
+    net(torch.randn(3, 4, 32, 32)).pow(2).sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
+
+
+@pytest.mark.parametrize("backend", ["torch"] + (["faiss"] if HAVE_FAISS else []))
+def test_index_exact_neighbours(backend):
+    g = torch.Generator().manual_seed(0)
+    db = torch.randn(300, 16, generator=g)
+    q = db[[5, 17, 200]] + 1e-3
+    d, i = Index(db, backend).search(q, k=3)
+    assert i[:, 0].tolist() == [5, 17, 200]
+    brute = torch.cdist(q, db).pow(2)
+    torch.testing.assert_close(d, brute.topk(3, largest=False).values, atol=1e-4, rtol=1e-4)
+
+
+def test_index_backends_agree():
+    if not HAVE_FAISS:
+        pytest.skip("faiss not installed")
+    g = torch.Generator().manual_seed(1)
+    db, q = torch.randn(1000, 32, generator=g), torch.randn(50, 32, generator=g)
+    assert torch.equal(Index(db, "faiss").search(q, 5)[1], Index(db, "torch").search(q, 5)[1])
+
+
+def test_index_errors():
+    with pytest.raises(ValueError):
+        Index(torch.zeros(0, 4))
+    with pytest.raises(ValueError):
+        Index(torch.zeros(3, 4)).search(torch.zeros(2, 5))
+
+
+def _q_about_z(deg):
+    a = math.radians(deg) / 2
+    return [math.cos(a), 0.0, 0.0, math.sin(a)]
+
+
+def test_retrieval_metrics_hand_computed():
+    gt_obj = torch.tensor([0, 0, 0, 1, 1])
+    pred_obj = torch.tensor([0, 0, 1, 1, 1])  # one misclassified
+    gt_q = torch.tensor([_q_about_z(0)] * 5)
+    pred_q = torch.tensor([_q_about_z(5), _q_about_z(15), _q_about_z(0), _q_about_z(30), _q_about_z(50)])
+    m = retrieval_metrics(pred_obj, pred_q, gt_obj, gt_q, names=["a", "b"], prefix="test")
+    assert m["test/classification"] == pytest.approx(4 / 5)
+    # errors of the 4 correct ones: 5, 15, 30, 50
+    assert m["test/acc_10"] == pytest.approx(1 / 4)
+    assert m["test/acc_20"] == pytest.approx(2 / 4)
+    assert m["test/acc_40"] == pytest.approx(3 / 4)
+    assert m["test/acc_20_all"] == pytest.approx(2 / 5)
+    assert m["test/mean_angle_err"] == pytest.approx(25.0, abs=1e-4)
+    assert m["test/n"] == 5
+    assert m["test/obj_a/classification"] == pytest.approx(2 / 3)
+    assert m["test/obj_b/acc_40"] == pytest.approx(1 / 2)
+
+
+def test_retrieval_metrics_nothing_correct():
+    m = retrieval_metrics(torch.tensor([1]), torch.tensor([_q_about_z(0)]), torch.tensor([0]), torch.tensor([_q_about_z(0)]))
+    assert m["test/classification"] == 0 and m["test/acc_20"] == 0 and math.isnan(m["test/mean_angle_err"])

@@ -1,0 +1,42 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.conftest import compose
+from tripose.train import run
+
+TINY = [
+    "data.num_objects=2", "views.db_level=1", "views.train_level=1", "patch.size=32",
+    "data.val_per_object=4", "data.test_per_object=6", "data.batch_size=16", "data.steps_per_epoch=3",
+    "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
+]
+
+
+def test_tiny_real_training_writes_metrics(tmp_path):
+    out = tmp_path / "run"
+    cfg = compose(TINY + [f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=out)
+    m = run(cfg)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved == pytest.approx(m, nan_ok=True)
+    for k in ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/acc_20_all"):
+        assert 0.0 <= saved[k] <= 1.0
+    assert saved["test/n"] == 12 and saved["test/obj_toy0/n"] == 6
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+    assert list((out / "tensorboard").rglob("events.out.tfevents*"))
+
+
+@pytest.mark.slow
+def test_short_training_learns_three_objects(tmp_path):
+    # A few minutes on 2 cores: 3 toy objects, coarse grids, must recognise them.
+    cfg = compose(
+        [
+            "data.num_objects=3", "views.train_level=2", "data.steps_per_epoch=50", "data.batch_size=64",
+            "trainer.max_epochs=6", "trainer.enable_progress_bar=false", f"paths.cache_dir={tmp_path / 'cache'}",
+        ],
+        output_dir=tmp_path / "run",
+    )
+    m = run(cfg)
+    assert m["test/classification"] >= 0.9
+    assert m["train/steps"] == 300
