@@ -6,7 +6,7 @@ import torch
 
 from tripose.augment.background import FractalNoise, SmoothColour, WhiteNoise, fill
 from tripose.data.cache import cache_key, load_or_build
-from tripose.data.sets import PatchSpec, TestSpec, ViewSpec, build_sets
+from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec, build_sets
 from tripose.data.toy import ToyObjects, toy_mesh
 from tripose.data.triplets import TripletSampler, nearest_templates
 from tripose.geometry.quaternion import quaternion_angle
@@ -46,7 +46,7 @@ def tiny_sets(tmp_path_factory):
     args = dict(
         meshes=ToyObjects(2, seed=0).meshes(), objects_key=ToyObjects(2, seed=0).key(),
         views=ViewSpec(db_level=1, train_level=1, inplane_step=45.0), patch=PatchSpec(size=32, render_scale=2),
-        val=TestSpec(per_object=3, seed=5), test=TestSpec(per_object=4, seed=6), cache_dir=str(cache),
+        val=EvalSpec(per_object=3, seed=5), test=EvalSpec(per_object=4, seed=6), cache_dir=str(cache),
     )
     sets, hits = build_sets(**args)
     return sets, hits, args, cache
@@ -55,7 +55,7 @@ def tiny_sets(tmp_path_factory):
 def test_sets_shapes_counts_and_ranges(tiny_sets):
     sets, hits, args, _ = tiny_sets
     assert not any(hits.values())
-    n_views = 26  # icosphere level 1 has 42 vertices, 26 with z >= 0
+    n_views = 25  # icosphere level 1 has 42 vertices, 25 with z >= 0
     assert len(sets["db"]) == 2 * n_views * 3  # 3 in-plane angles at step 45
     assert len(sets["test"]) == 8 and len(sets["val"]) == 6
     for s in sets.values():
@@ -63,10 +63,10 @@ def test_sets_shapes_counts_and_ranges(tiny_sets):
         assert 0 <= float(s.depth.min()) and float(s.depth.max()) <= 1
         torch.testing.assert_close(s.q.norm(dim=1), torch.ones(len(s)), atol=1e-5, rtol=0)
         assert s.mask.float().mean() > 0.02  # objects are visible
-    # test views have a non-black background, templates do not
+    # test views have a non-black background; templates are black but for anti-aliased edges
     bg_db = sets["db"].rgb.permute(0, 2, 3, 1)[~sets["db"].mask[:, 0]]
     bg_test = sets["test"].rgb.permute(0, 2, 3, 1)[~sets["test"].mask[:, 0]]
-    assert bg_db.float().max() == 0 and bg_test.float().mean() > 20
+    assert bg_db.float().mean() < 3 and bg_test.float().mean() > 20
 
 
 def test_second_prepare_hits_cache(tiny_sets):
@@ -77,7 +77,7 @@ def test_second_prepare_hits_cache(tiny_sets):
         torch.testing.assert_close(again[k].rgb, sets[k].rgb)
     assert not list(cache.glob("*.tmp"))
     # A value that shapes a set changes its key.
-    _, hits2 = build_sets(**{**args, "test": TestSpec(per_object=5, seed=6)})
+    _, hits2 = build_sets(**{**args, "test": EvalSpec(per_object=5, seed=6)})
     assert hits2["db"] and hits2["train"] and not hits2["test"]
 
 

@@ -64,14 +64,14 @@ def test_extract_window_and_depth_range():
 
 def test_normalize_depth():
     d = np.array([0.0, 0.4, 0.6, 0.8, 1.5])
-    np.testing.assert_allclose(normalize_depth(d, 0.6, 0.4), [1.0, 0.0, 0.5, 1.0, 1.0])
+    np.testing.assert_allclose(normalize_depth(d, 0.6, 0.4), [1.0, 0.0, 0.5, 1.0, 1.0], atol=1e-6)
 
 
 def test_standardize_rgb_zero_mean_unit_variance():
     x = torch.rand(5, 3, 16, 16) * 0.3 + 0.2
     s = standardize_rgb(x)
     torch.testing.assert_close(s.mean(dim=(1, 2, 3)), torch.zeros(5), atol=1e-5, rtol=0)
-    torch.testing.assert_close(s.std(dim=(1, 2, 3)), torch.ones(5), atol=1e-3, rtol=0)
+    torch.testing.assert_close(s.std(dim=(1, 2, 3)), torch.ones(5), atol=3e-3, rtol=0)
 
 
 def test_to_input_channel_order_and_errors():

@@ -15,7 +15,7 @@ from omegaconf import DictConfig
 
 from tripose.config import validate
 from tripose.data.datamodule import TriposeDataModule
-from tripose.data.sets import PatchSpec, TestSpec, ViewSpec
+from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec
 from tripose.lit.module import TriposeModule
 
 
@@ -26,8 +26,8 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         objects=instantiate(d.objects),
         views=ViewSpec(**cfg.views),
         patch=PatchSpec(size=cfg.patch.size, cube=cfg.patch.cube, render_scale=cfg.patch.render_scale),
-        val=TestSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
-        test=TestSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
+        val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
+        test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
         channels=list(cfg.patch.channels),
         background=instantiate(cfg.noise),
         batch_size=d.batch_size,

@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from tripose.augment.background import fill
 from tripose.data.patches import check_channels, to_input
-from tripose.data.sets import PatchSpec, SampleSet, TestSpec, ViewSpec, build_sets, summary
+from tripose.data.sets import PatchSpec, SampleSet, EvalSpec, ViewSpec, build_sets, summary
 from tripose.data.triplets import TripletSampler
 
 
@@ -89,8 +89,8 @@ class TriposeDataModule(L.LightningDataModule):
         objects,
         views: ViewSpec,
         patch: PatchSpec,
-        val: TestSpec,
-        test: TestSpec,
+        val: EvalSpec,
+        test: EvalSpec,
         channels: Sequence[str],
         background,
         batch_size: int = 100,

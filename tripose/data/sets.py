@@ -54,7 +54,7 @@ class PatchSpec:
 
 
 @dataclass(frozen=True)
-class TestSpec:
+class EvalSpec:
     """Random off-grid views for val/test: per-object count, seed, distance jitter (fraction)."""
 
     per_object: int = 100
@@ -160,8 +160,8 @@ def build_sets(
     objects_key: dict,
     views: ViewSpec,
     patch: PatchSpec,
-    val: TestSpec,
-    test: TestSpec,
+    val: EvalSpec,
+    test: EvalSpec,
     cache_dir: str,
 ) -> tuple[dict[str, SampleSet], dict[str, bool]]:
     """Prepares (or loads from the cache) the db, train, val and test sets.
@@ -194,7 +194,7 @@ def build_sets(
         Rs = grid_rotations(level, inplane, views.inplane_max, views.inplane_step)
         return [Rs] * n, [np.full(len(Rs), d0)] * n
 
-    def rand(spec: TestSpec):
+    def rand(spec: EvalSpec):
         rng = np.random.default_rng(spec.seed)
         Rs = [random_rotations(spec.per_object, views.inplane_max, rng) for _ in range(n)]
         ds = [d0 * (1 + rng.uniform(-spec.distance_jitter, spec.distance_jitter, spec.per_object)) for _ in range(n)]

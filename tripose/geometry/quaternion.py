@@ -72,11 +72,15 @@ def quaternion_angle(q1: torch.Tensor, q2: torch.Tensor) -> torch.Tensor:
     Returns:
         (...) angles in [0, pi].
     """
-    dot = (q1 * q2).sum(-1).abs().clamp(max=1.0)
-    return 2 * torch.acos(dot)
+    # 4 atan2(|q1 - s q2|, |q1 + s q2|) equals 2 acos(|q1 . q2|) but stays accurate near 0,
+    # where acos of a rounded dot product loses half the digits.
+    s = torch.where((q1 * q2).sum(-1, keepdim=True) < 0, -1.0, 1.0).to(q1.dtype)
+    q2s = q2 * s
+    return 4 * torch.atan2((q1 - q2s).norm(dim=-1), (q1 + q2s).norm(dim=-1))
 
 
 def quaternion_angle_np(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """NumPy twin of :func:`quaternion_angle` for the data-preparation side."""
-    dot = np.clip(np.abs(np.sum(np.asarray(q1) * np.asarray(q2), -1)), 0.0, 1.0)
-    return 2 * np.arccos(dot)
+    q1, q2 = np.asarray(q1, np.float64), np.asarray(q2, np.float64)
+    q2s = q2 * np.where(np.sum(q1 * q2, -1, keepdims=True) < 0, -1.0, 1.0)
+    return 4 * np.arctan2(np.linalg.norm(q1 - q2s, axis=-1), np.linalg.norm(q1 + q2s, axis=-1))

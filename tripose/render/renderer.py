@@ -6,6 +6,7 @@ user already set it.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes.util
 import os
 from collections.abc import Iterable
@@ -60,6 +61,37 @@ class View:
     t: np.ndarray
 
 
+_OFFSCREEN: pyrender.OffscreenRenderer | None = None
+
+
+def _offscreen(width: int, height: int) -> pyrender.OffscreenRenderer:
+    """The process's one GL context, resized on demand.
+
+    EGL (Mesa) fails to make a second context current after the first is deleted in the same
+    process, so every :class:`Renderer` shares this one and only changes the viewport.
+    """
+    global _OFFSCREEN
+    if _OFFSCREEN is None:
+        try:
+            _OFFSCREEN = pyrender.OffscreenRenderer(width, height)
+        except Exception as e:
+            raise RuntimeError(
+                f"Could not create a headless OpenGL context (PYOPENGL_PLATFORM="
+                f"{os.environ.get('PYOPENGL_PLATFORM')}): {e}. Install EGL + Mesa "
+                "(`apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2`) or OSMesa."
+            ) from e
+        atexit.register(_release)
+    _OFFSCREEN.viewport_width, _OFFSCREEN.viewport_height = width, height
+    return _OFFSCREEN
+
+
+def _release() -> None:
+    global _OFFSCREEN
+    if _OFFSCREEN is not None:
+        _OFFSCREEN.delete()
+        _OFFSCREEN = None
+
+
 class Renderer:
     """Off-screen renderer reused across views and meshes (one GL context).
 
@@ -75,14 +107,7 @@ class Renderer:
 
     def __init__(self, width: int, height: int, ambient: float = 0.35, light: float = 3.0) -> None:
         self.width, self.height = int(width), int(height)
-        try:
-            self._r = pyrender.OffscreenRenderer(self.width, self.height)
-        except Exception as e:
-            raise RuntimeError(
-                f"Could not create a headless OpenGL context (PYOPENGL_PLATFORM="
-                f"{os.environ.get('PYOPENGL_PLATFORM')}): {e}. Install EGL + Mesa "
-                "(`apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2`) or OSMesa."
-            ) from e
+        self._r: pyrender.OffscreenRenderer | None = _offscreen(self.width, self.height)
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[ambient] * 3)
         self._cam_node = None
         self._light = pyrender.DirectionalLight(color=np.ones(3), intensity=light)
@@ -91,10 +116,8 @@ class Renderer:
         self._mesh_key: int | None = None
 
     def close(self) -> None:
-        """Frees the GL context."""
-        if self._r is not None:
-            self._r.delete()
-            self._r = None
+        """Detaches from the shared GL context (freed at interpreter exit)."""
+        self._r = None
 
     def __enter__(self) -> Renderer:
         return self
@@ -129,6 +152,10 @@ class Renderer:
             self._scene.remove_node(self._cam_node)
         self._cam_node = self._scene.add(cam, pose=pose)
         self._scene.set_pose(self._light_node, pose)
+        if self._r is None:
+            raise RuntimeError("Renderer.render called after close")
+        # Another Renderer may have resized the shared context since.
+        self._r.viewport_width, self._r.viewport_height = self.width, self.height
         rgb, depth = self._r.render(self._scene, flags=pyrender.RenderFlags.RGBA)
         depth = np.asarray(depth, np.float32)
         mask = depth > 0
