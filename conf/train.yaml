@@ -8,6 +8,7 @@ defaults:
   - model: wohlhart
   - loss: dynamic
   - optimizer: adam
+  - scheduler: cosine
   - trainer: cpu
   - callbacks: default
   - logger: tensorboard

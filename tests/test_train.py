@@ -32,11 +32,13 @@ def test_short_training_learns_three_objects(tmp_path):
     # A few minutes on 2 cores: 3 toy objects, coarse grids, must recognise them.
     cfg = compose(
         [
-            "data.num_objects=3", "views.train_level=2", "data.steps_per_epoch=50", "data.batch_size=64",
-            "trainer.max_epochs=6", "trainer.enable_progress_bar=false", f"paths.cache_dir={tmp_path / 'cache'}",
+            "data.num_objects=3", "views.train_level=2", "data.steps_per_epoch=75", "data.batch_size=64",
+            "trainer.max_epochs=4", "trainer.enable_progress_bar=false", f"paths.cache_dir={tmp_path / 'cache'}",
         ],
         output_dir=tmp_path / "run",
     )
     m = run(cfg)
+    # A collapsed embedding (every descriptor on one point) scores chance, 1/3 here.
     assert m["test/classification"] >= 0.9
+    assert m["test/acc_40"] >= 0.6
     assert m["train/steps"] == 300

@@ -74,6 +74,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     t_prep = time.perf_counter() - t0
     module = TriposeModule(
         net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
+        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
         names=dm.names, retrieval_backend=cfg.retrieval_backend,
     )
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
@@ -82,8 +83,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
     trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path)
     t_fit = time.perf_counter() - t1
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
-    trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None, weights_only=True) \
-        if _test_takes_weights_only(trainer) else trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None)
+    # Tensors only from the checkpoint: hyperparameters are plain values (nn.Modules are ignored).
+    trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None, weights_only=True)
     metrics = {k: float(v) for k, v in module.last_metrics.items()}
     metrics.update({
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
@@ -93,12 +94,6 @@ def run(cfg: DictConfig) -> dict[str, float]:
     print(format_table(metrics, dm.names))
     print(f"metrics: {out_dir / 'metrics.json'}")
     return metrics
-
-
-def _test_takes_weights_only(trainer: L.Trainer) -> bool:
-    import inspect
-
-    return "weights_only" in inspect.signature(trainer.test).parameters
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")

@@ -5,4 +5,4 @@ hydra:
   run:
     dir: ${paths.root_dir}/outputs/demo
 trainer:
-  max_epochs: 12
+  max_epochs: 15

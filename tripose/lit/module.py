@@ -19,6 +19,7 @@ class TriposeModule(L.LightningModule):
         net: the descriptor network, (B, C, S, S) -> (B, D).
         loss: the triplet + pair loss.
         optimizer: a partial optimiser taking the parameters (``_partial_: true`` in Hydra).
+        scheduler: an optional partial LR scheduler taking the optimiser, stepped every epoch.
         names: object names, for per-object metric keys.
         retrieval_backend: ``auto``, ``faiss`` or ``torch``.
     """
@@ -28,12 +29,13 @@ class TriposeModule(L.LightningModule):
         net: nn.Module,
         loss: TripletPairLoss,
         optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
         names: Sequence[str] = (),
         retrieval_backend: str = "auto",
     ) -> None:
         super().__init__()
-        self.save_hyperparameters(ignore=["net", "loss", "optimizer"])
-        self.net, self.loss_fn, self.optimizer_factory = net, loss, optimizer
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler"])
+        self.net, self.loss_fn, self.optimizer_factory, self.scheduler_factory = net, loss, optimizer, scheduler
         self.names, self.retrieval_backend = list(names), retrieval_backend
         self._eval: dict[int, list[dict[str, torch.Tensor]]] = {}
         self.last_metrics: dict[str, float] = {}
@@ -51,8 +53,11 @@ class TriposeModule(L.LightningModule):
             self.log(f"train/{k}", out[k], batch_size=b)
         return out["loss"]
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return self.optimizer_factory(self.parameters())
+    def configure_optimizers(self):
+        opt = self.optimizer_factory(self.parameters())
+        if self.scheduler_factory is None:
+            return opt
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": self.scheduler_factory(opt), "interval": "epoch"}}
 
     # --- evaluation: loader 0 = templates, loader 1 = queries --------------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> None:

@@ -69,7 +69,7 @@ class TripletPairLoss(nn.Module):
         pair_weight: weight of the pair term.
     """
 
-    def __init__(self, kind: str = "dynamic", margin: float = 4.0, margin_scale: float = 0.01, pair_weight: float = 1.0) -> None:
+    def __init__(self, kind: str = "dynamic", margin: float = 4.0, margin_scale: float = 0.1, pair_weight: float = 1.0) -> None:
         super().__init__()
         if kind == "static":
             self.margin_fn: StaticMargin | DynamicMargin = StaticMargin(margin)
