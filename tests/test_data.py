@@ -98,7 +98,7 @@ def test_cache_atomic_on_failure(tmp_path):
 def test_triplets_puller_nearest_pusher_rules(tiny_sets):
     sets = tiny_sets[0]
     tr, db = sets["train"], sets["db"]
-    near = nearest_templates(tr.obj, tr.q, db.obj, db.q)
+    near = nearest_templates(tr.obj, tr.q, db.obj, db.q)[:, 0]
     assert (db.obj[near] == tr.obj).all()
     i = 5
     same = (db.obj == tr.obj[i]).nonzero().squeeze(1)

@@ -13,7 +13,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from tripose.augment.background import fill
 from tripose.data.patches import check_channels, to_input
-from tripose.data.sets import PatchSpec, SampleSet, EvalSpec, ViewSpec, build_sets, summary
+from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_sets, summary
 from tripose.data.triplets import TripletSampler
 
 

@@ -17,7 +17,7 @@ def nearest_templates(
         k: neighbours, nearest first (clipped to the object's template count).
 
     Returns:
-        (N,) indices into the templates for ``k == 1``, else (N, k).
+        (N, k) indices into the templates.
     """
     counts = torch.bincount(db_obj)
     kk = min(k, int(counts[counts > 0].min()))
@@ -29,7 +29,7 @@ def nearest_templates(
             raise ValueError(f"object {o} has training samples but no templates")
         ang = quaternion_angle(train_q[ti, None, :], db_q[None, di, :])  # (n_o, m_o)
         out[ti] = di[ang.topk(kk, dim=1, largest=False).indices]
-    return out[:, 0] if k == 1 else out
+    return out
 
 
 class TripletSampler:
@@ -68,8 +68,8 @@ class TripletSampler:
             raise ValueError(f"data.near_k must be >= 0 and data.p_near in [0, 1], got {near_k}, {p_near}")
         self.train_obj, self.db_obj = train_obj, db_obj
         near = nearest_templates(train_obj, train_q, db_obj, db_q, k=near_k + 1)
-        self.puller = near if near.ndim == 1 else near[:, 0]
-        self.near = near[:, 1:] if near.ndim == 2 and near.shape[1] > 1 else None
+        self.puller = near[:, 0]
+        self.near = near[:, 1:] if near.shape[1] > 1 else None
         self.p_near = p_near
         self.p_same = p_same_object if len(db_obj.unique()) > 1 else 1.0
         self.generator = torch.Generator().manual_seed(seed)

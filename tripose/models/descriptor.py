@@ -36,7 +36,7 @@ class DescriptorNet(nn.Module):
         self.head = nn.Sequential(
             nn.Flatten(), nn.Linear(7 * side * side, 256), nn.ReLU(inplace=True), nn.Linear(256, descriptor_dim)
         )
-        # channels_last runs these small convolutions ~2x faster on CPU (docs/benchmarks.md).
+        # channels_last runs these small convolutions ~2x faster on CPU (docs/design-decisions.md, Speed).
         self.to(memory_format=torch.channels_last)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -65,7 +65,7 @@ _OFFSCREEN: pyrender.OffscreenRenderer | None = None
 
 
 def _offscreen(width: int, height: int) -> pyrender.OffscreenRenderer:
-    """The process's one GL context, resized on demand.
+    """The process's one GL context; each :meth:`Renderer.render` sets its own viewport.
 
     EGL (Mesa) fails to make a second context current after the first is deleted in the same
     process, so every :class:`Renderer` shares this one and only changes the viewport.
@@ -81,7 +81,6 @@ def _offscreen(width: int, height: int) -> pyrender.OffscreenRenderer:
                 "(`apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2`) or OSMesa."
             ) from e
         atexit.register(_release)
-    _OFFSCREEN.viewport_width, _OFFSCREEN.viewport_height = width, height
     return _OFFSCREEN
 
 
