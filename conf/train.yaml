@@ -5,6 +5,7 @@ defaults:
   - views: default
   - patch: default
   - noise: fractal
+  - augment: default
   - model: wohlhart
   - loss: dynamic
   - optimizer: adam

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from tripose.augment.background import FractalNoise, SmoothColour, WhiteNoise, fill
+from tripose.augment.inplane import rotate_pose
 from tripose.data.cache import cache_key, load_or_build
 from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec, build_sets
 from tripose.data.toy import ToyObjects, toy_mesh
@@ -106,16 +107,26 @@ def test_triplets_puller_nearest_pusher_rules(tiny_sets):
     assert quaternion_angle(tr.q[i], db.q[near[i]]) == pytest.approx(float(best), abs=1e-6)
 
     s = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=1.0, seed=3)
-    a, p, k = s.sample(500)
+    a, p, k, *_ = s.sample(500)
     assert (db.obj[k] == tr.obj[a]).all() and (k != p).all()
     s0 = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=0.0, seed=3)
-    a, p, k = s0.sample(500)
+    a, p, k, *_ = s0.sample(500)
     assert (db.obj[k] != tr.obj[a]).all()
     # seeded
     x = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=11).sample(64)
     y = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=11).sample(64)
     for u, v in zip(x, y):
         assert torch.equal(u, v)
+    # Rolled anchors: the puller is the template nearest to the rolled pose, never the pusher.
+    angle = torch.linspace(-0.6, 0.6, 200)
+    t = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=1.0, seed=5).sample(200, angle)
+    assert torch.allclose(t.q_anchor, rotate_pose(tr.q[t.anchor], angle))
+    for i in range(0, 200, 17):
+        same = (db.obj == tr.obj[t.anchor[i]]).nonzero().squeeze(1)
+        best = quaternion_angle(t.q_anchor[i], db.q[same]).min()
+        assert quaternion_angle(t.q_anchor[i], db.q[t.puller[i]]) == pytest.approx(float(best), abs=1e-6)
+    assert (db.obj[t.puller] == tr.obj[t.anchor]).all() and (t.pusher != t.puller).all()
+    assert (t.puller != s.puller[t.anchor]).any()  # some rolls do move the puller
 
 
 @pytest.mark.parametrize("gen", [WhiteNoise(), FractalNoise(), SmoothColour()])

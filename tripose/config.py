@@ -5,7 +5,7 @@ import math
 
 from omegaconf import DictConfig, OmegaConf
 
-from tripose.data.patches import check_channels
+from tripose.data.patches import RGB_NORMS, check_channels
 from tripose.models.descriptor import _conv_out
 
 
@@ -30,6 +30,10 @@ def validate(cfg: DictConfig) -> None:
         check_channels(list(cfg.patch.channels))
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    if cfg.patch.get("rgb_norm", "patch") not in RGB_NORMS:
+        raise ConfigError(f"patch.rgb_norm must be one of {list(RGB_NORMS)}, got {cfg.patch.rgb_norm!r}")
+    if not 0 <= cfg.augment.inplane_deg <= 180:
+        raise ConfigError(f"augment.inplane_deg must be in [0, 180] degrees, got {cfg.augment.inplane_deg}")
     size = cfg.patch.size
     if not isinstance(size, int) or _conv_out(size) < 1:
         raise ConfigError(f"patch.size={size} is too small for the network (needs an integer >= 20)")

@@ -13,8 +13,10 @@ import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from tripose.augment.inplane import InplaneJitter
 from tripose.config import validate
 from tripose.data.datamodule import TriposeDataModule
+from tripose.data.patches import InputFormat
 from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec
 from tripose.lit.module import TriposeModule
 
@@ -28,8 +30,9 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         patch=PatchSpec(size=cfg.patch.size, cube=cfg.patch.cube, render_scale=cfg.patch.render_scale),
         val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
         test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
-        channels=list(cfg.patch.channels),
+        fmt=InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube),
         background=instantiate(cfg.noise),
+        inplane=InplaneJitter(cfg.augment.inplane_deg),
         batch_size=d.batch_size,
         steps_per_epoch=d.steps_per_epoch,
         p_same_object=d.p_same_object,

@@ -5,14 +5,16 @@ and a batch is a few tensor gathers and a background fill, cheaper than a worker
 """
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 
 import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from tripose.augment.background import fill
-from tripose.data.patches import check_channels, to_input
+from tripose.augment.inplane import InplaneJitter, rotate_patches
+from tripose.data.normals import normals_from_depth
+from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_sets, summary
 from tripose.data.triplets import TripletSampler
 
@@ -20,9 +22,14 @@ from tripose.data.triplets import TripletSampler
 class TripletBatches(IterableDataset):
     """``steps`` online batches per epoch of ``batch`` triplets, anchors on filled backgrounds."""
 
-    def __init__(self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background, channels: Sequence[str], batch: int, steps: int) -> None:
+    def __init__(
+        self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background, fmt: InputFormat,
+        batch: int, steps: int, inplane: InplaneJitter | None = None,
+    ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
-        self.background, self.channels, self.batch, self.steps = background, list(channels), batch, steps
+        self.background, self.fmt, self.batch, self.steps, self.inplane = background, fmt, batch, steps, inplane
+        # Templates never change, so their normals are computed once; anchors' depend on the fill.
+        self.db_normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
 
     def __len__(self) -> int:
         return self.steps
@@ -33,34 +40,39 @@ class TripletBatches(IterableDataset):
 
     def make_batch(self) -> dict[str, torch.Tensor]:
         """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers; plus objects and poses."""
-        a, p, k = self.sampler.sample(self.batch)
+        g = self.sampler.generator
+        roll = self.inplane(self.batch, g) if self.inplane is not None else None
+        a, p, k, _, q_a = self.sampler.sample(self.batch, roll)
         tr, db = self.train, self.db
-        rgb_a = tr.rgb[a].float() / 255
-        depth_a = tr.depth[a].float()
-        bg = self.background(self.batch, rgb_a.shape[-1], self.sampler.generator)
+        rgb_a, depth_a, mask_a = tr.rgb[a].float() / 255, tr.depth[a].float(), tr.mask[a]
+        if roll is not None:  # roll before filling, so the corners it uncovers get background too
+            rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
+        bg = self.background(self.batch, rgb_a.shape[-1], g)
         if bg is not None:
-            rgb_a, depth_a = fill(rgb_a, depth_a, tr.mask[a], *bg)
-        rgb = torch.cat([rgb_a, db.rgb[p].float() / 255, db.rgb[k].float() / 255])
-        depth = torch.cat([depth_a, db.depth[p].float(), db.depth[k].float()])
+            rgb_a, depth_a = fill(rgb_a, depth_a, mask_a, *bg)
+        x = [self.fmt(rgb_a, depth_a)]
+        for idx in (p, k):
+            normals = self.db_normals[idx] if self.db_normals is not None else None
+            x.append(self.fmt(db.rgb[idx].float() / 255, db.depth[idx].float(), normals))
         return {
-            "x": to_input(rgb, depth, self.channels),
+            "x": torch.cat(x),
             "obj_anchor": tr.obj[a], "obj_pusher": db.obj[k],
-            "q_anchor": tr.q[a], "q_pusher": db.q[k],
+            "q_anchor": q_a, "q_pusher": db.q[k],
         }
 
 
 class EvalBatches(Dataset):
     """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4)."""
 
-    def __init__(self, samples: SampleSet, channels: Sequence[str], batch: int = 512) -> None:
-        self.s, self.channels, self.batch = samples, list(channels), batch
+    def __init__(self, samples: SampleSet, fmt: InputFormat, batch: int = 512) -> None:
+        self.s, self.fmt, self.batch = samples, fmt, batch
 
     def __len__(self) -> int:
         return (len(self.s) + self.batch - 1) // self.batch
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         sl = slice(i * self.batch, (i + 1) * self.batch)
-        x = to_input(self.s.rgb[sl].float() / 255, self.s.depth[sl].float(), self.channels)
+        x = self.fmt(self.s.rgb[sl].float() / 255, self.s.depth[sl].float())
         return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl]}
 
 
@@ -73,7 +85,8 @@ class TriposeDataModule(L.LightningDataModule):
     Args:
         objects: an object source with ``names``, ``key()`` and ``meshes()``.
         views, patch, val, test: set specifications.
-        channels: input channels, e.g. ``["rgb", "depth"]``.
+        fmt: how patches become network input (channels, colour normalisation, cube).
+        inplane: random in-plane rolls of the anchors (``augment.inplane_deg``), or None.
         background: training background generator (``augment.background``).
         batch_size: triplets per step.
         steps_per_epoch: online batches per epoch.
@@ -91,8 +104,9 @@ class TriposeDataModule(L.LightningDataModule):
         patch: PatchSpec,
         val: EvalSpec,
         test: EvalSpec,
-        channels: Sequence[str],
+        fmt: InputFormat,
         background,
+        inplane: InplaneJitter | None = None,
         batch_size: int = 100,
         steps_per_epoch: int = 100,
         p_same_object: float = 0.5,
@@ -103,13 +117,12 @@ class TriposeDataModule(L.LightningDataModule):
         eval_batch_size: int = 512,
     ) -> None:
         super().__init__()
-        check_channels(channels)
         if batch_size < 1:
             raise ValueError(f"data.batch_size must be >= 1, got {batch_size}")
         if steps_per_epoch < 1:
             raise ValueError(f"data.steps_per_epoch must be >= 1, got {steps_per_epoch}")
         self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
-        self.channels, self.background = list(channels), background
+        self.fmt, self.background, self.inplane = fmt, background, inplane
         self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
         self.near_k, self.p_near = near_k, p_near
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
@@ -132,11 +145,17 @@ class TriposeDataModule(L.LightningDataModule):
         self._sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed)
 
     def train_dataloader(self) -> DataLoader:
-        ds = TripletBatches(self.sets["train"], self.sets["db"], self._sampler, self.background, self.channels, self.batch_size, self.steps_per_epoch)
+        ds = TripletBatches(
+            self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
+            self.batch_size, self.steps_per_epoch, self.inplane,
+        )
         return DataLoader(ds, batch_size=None, num_workers=0)
 
     def _pair(self, query: str) -> list[DataLoader]:
-        return [DataLoader(EvalBatches(self.sets[n], self.channels, self.eval_batch_size), batch_size=None, num_workers=0) for n in ("db", query)]
+        return [
+            DataLoader(EvalBatches(self.sets[n], self.fmt, self.eval_batch_size), batch_size=None, num_workers=0)
+            for n in ("db", query)
+        ]
 
     def val_dataloader(self) -> list[DataLoader]:
         return self._pair("val")

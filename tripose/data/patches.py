@@ -2,7 +2,8 @@
 
 A patch is cut in two steps so that random background fills can happen in between:
 :func:`extract` gives raw arrays (colour in [0, 1], depth normalised in the cube, object mask),
-:func:`to_input` standardises colour and stacks the requested channels.
+:class:`InputFormat` normalises colour, derives normals from depth and stacks the requested
+channels.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import torch
 from tripose.render.renderer import View
 
 #: Channel names and how many network input planes each gives.
-CHANNELS: dict[str, int] = {"rgb": 3, "depth": 1}
+CHANNELS: dict[str, int] = {"rgb": 3, "depth": 1, "normals": 3}
 
 
 @dataclass
@@ -126,23 +127,84 @@ def standardize_rgb(rgb: torch.Tensor, eps: float = 1e-4) -> torch.Tensor:
     return (rgb - mean) / (std + eps)
 
 
-def to_input(rgb: torch.Tensor, depth: torch.Tensor, channels: Sequence[str]) -> torch.Tensor:
-    """Stacks the network input in the order of ``channels``.
+RGB_NORMS = ("patch", "fixed")
+# Mean and spread of colour in [0, 1] used by the "fixed" normalisation (a uniform variable's).
+_FIXED_MEAN, _FIXED_STD = 0.5, 0.29
+
+
+def normalize_rgb(rgb: torch.Tensor, mode: str = "patch") -> torch.Tensor:
+    """Colour as the network sees it.
+
+    ``"patch"`` standardises each patch over its own pixels (:func:`standardize_rgb`), which makes
+    the object's values depend on what surrounds it: a template on black and the same view on a
+    bright background map the object to different numbers. ``"fixed"`` applies one affine map to
+    every patch, so object pixels keep their values whatever the background; brightness changes
+    are then left to augmentation.
 
     Args:
         rgb: (B, 3, S, S) colour in [0, 1].
-        depth: (B, 1, S, S) normalised depth in [0, 1].
-        channels: channel names from :data:`CHANNELS`.
+        mode: one of :data:`RGB_NORMS`.
 
     Returns:
-        (B, C, S, S) float32 input.
+        (B, 3, S, S) normalised colour.
     """
-    parts = []
-    for c in channels:
-        if c == "rgb":
-            parts.append(standardize_rgb(rgb.float()))
-        elif c == "depth":
-            parts.append(depth.float())
-        else:
-            raise ValueError(f"patch.channels: unknown channel {c!r}")
-    return torch.cat(parts, dim=1)
+    if mode == "patch":
+        return standardize_rgb(rgb)
+    if mode == "fixed":
+        return (rgb - _FIXED_MEAN) / _FIXED_STD
+    raise ValueError(f"patch.rgb_norm: unknown mode {mode!r}; choose from {list(RGB_NORMS)}")
+
+
+@dataclass(frozen=True)
+class InputFormat:
+    """How raw patches become the network's input (config ``patch``).
+
+    Attributes:
+        channels: channel names from :data:`CHANNELS`, stacked in this order.
+        rgb_norm: colour normalisation, see :func:`normalize_rgb`.
+        cube: cube side in metres (the pixel spacing that normals need).
+    """
+
+    channels: tuple[str, ...] = ("rgb", "depth")
+    rgb_norm: str = "patch"
+    cube: float = 0.4
+
+    def __post_init__(self) -> None:
+        check_channels(self.channels)
+        if self.rgb_norm not in RGB_NORMS:
+            raise ValueError(f"patch.rgb_norm: unknown mode {self.rgb_norm!r}; choose from {list(RGB_NORMS)}")
+
+    @property
+    def needs_normals(self) -> bool:
+        return "normals" in self.channels
+
+    def __call__(self, rgb: torch.Tensor, depth: torch.Tensor, normals: torch.Tensor | None = None) -> torch.Tensor:
+        """Stacks the input planes.
+
+        Args:
+            rgb: (B, 3, S, S) colour in [0, 1].
+            depth: (B, 1, S, S) normalised depth in [0, 1].
+            normals: optional (B, 3, S, S) precomputed normals of ``depth``; computed when needed
+                and not given.
+
+        Returns:
+            (B, C, S, S) float32 input.
+        """
+        parts = []
+        for c in self.channels:
+            if c == "rgb":
+                parts.append(normalize_rgb(rgb.float(), self.rgb_norm))
+            elif c == "depth":
+                parts.append(depth.float())
+            else:  # normals; names were checked in __post_init__
+                if normals is None:
+                    from tripose.data.normals import normals_from_depth
+
+                    normals = normals_from_depth(depth, self.cube)
+                parts.append(normals.float())
+        return torch.cat(parts, dim=1)
+
+
+def to_input(rgb: torch.Tensor, depth: torch.Tensor, channels: Sequence[str], rgb_norm: str = "patch", cube: float = 0.4) -> torch.Tensor:
+    """Shorthand for ``InputFormat(channels, rgb_norm, cube)(rgb, depth)``."""
+    return InputFormat(tuple(channels), rgb_norm, cube)(rgb, depth)

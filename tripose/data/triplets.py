@@ -1,9 +1,28 @@
 """Online triplet sampling: anchor from S_train, puller and pusher from S_db."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 
+from tripose.augment.inplane import rotate_pose
 from tripose.geometry.quaternion import quaternion_angle
+
+
+class Triplets(NamedTuple):
+    """Indices of one batch of triplets, all (B,).
+
+    Attributes:
+        anchor: into S_train; puller, pusher: into S_db.
+        angle: in-plane roll applied to each anchor, radians (zeros when not rolled).
+        q_anchor: (B, 4) the anchors' poses after the roll.
+    """
+
+    anchor: torch.Tensor
+    puller: torch.Tensor
+    pusher: torch.Tensor
+    angle: torch.Tensor
+    q_anchor: torch.Tensor
 
 
 def nearest_templates(
@@ -66,7 +85,7 @@ class TripletSampler:
             raise ValueError(f"data.p_same_object must be in [0, 1], got {p_same_object}")
         if near_k < 0 or not 0.0 <= p_near <= 1.0:
             raise ValueError(f"data.near_k must be >= 0 and data.p_near in [0, 1], got {near_k}, {p_near}")
-        self.train_obj, self.db_obj = train_obj, db_obj
+        self.train_obj, self.train_q, self.db_obj, self.db_q = train_obj, train_q, db_obj, db_q
         near = nearest_templates(train_obj, train_q, db_obj, db_q, k=near_k + 1)
         self.puller = near[:, 0]
         self.near = near[:, 1:] if near.shape[1] > 1 else None
@@ -78,12 +97,30 @@ class TripletSampler:
         self._counts = torch.bincount(db_obj)
         self._starts = torch.cumsum(self._counts, 0) - self._counts
 
-    def sample(self, batch: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Returns (anchor, puller, pusher) index tensors of shape (batch,)."""
+    def nearest(self, obj: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """Index of the template of object ``obj`` nearest to pose ``q``; (B,), (B, 4) -> (B,)."""
+        ang = quaternion_angle(q[:, None, :], self.db_q[None, :, :])  # (B, M)
+        ang = torch.where(self.db_obj[None, :] == obj[:, None], ang, torch.inf)
+        return ang.argmin(dim=1)
+
+    def sample(self, batch: int, angle: torch.Tensor | None = None) -> Triplets:
+        """Draws a batch of triplets.
+
+        Args:
+            batch: number of triplets B.
+            angle: optional (B,) in-plane rolls (radians) for the anchors; the pullers are then
+                the templates nearest to the rolled poses.
+        """
         g = self.generator
         anchor = torch.randint(len(self.train_obj), (batch,), generator=g)
-        puller = self.puller[anchor]
         obj = self.train_obj[anchor]
+        if angle is None:
+            angle = torch.zeros(batch)
+            q_anchor = self.train_q[anchor]
+            puller = self.puller[anchor]
+        else:
+            q_anchor = rotate_pose(self.train_q[anchor], angle)
+            puller = self.nearest(obj, q_anchor)
         same = torch.rand(batch, generator=g) < self.p_same
         n_obj = len(self._counts)
         # Another object: shift by 1..n_obj-1 so it never equals the anchor's.
@@ -99,5 +136,7 @@ class TripletSampler:
         if self.near is not None:
             use_near = same & (torch.rand(batch, generator=g) < self.p_near)
             j = torch.randint(self.near.shape[1], (batch,), generator=g)
-            pusher = torch.where(use_near, self.near[anchor, j], pusher)
-        return anchor, puller, pusher
+            near = self.near[anchor, j]
+            # With rolled anchors the pool's entry can be the new puller: keep the uniform pusher then.
+            pusher = torch.where(use_near & (near != puller), near, pusher)
+        return Triplets(anchor, puller, pusher, angle, q_anchor)

@@ -84,3 +84,18 @@ def quaternion_angle_np(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     q1, q2 = np.asarray(q1, np.float64), np.asarray(q2, np.float64)
     q2s = q2 * np.where(np.sum(q1 * q2, -1, keepdims=True) < 0, -1.0, 1.0)
     return 4 * np.arctan2(np.linalg.norm(q1 - q2s, axis=-1), np.linalg.norm(q1 + q2s, axis=-1))
+
+
+def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product a * b (the rotation b, then a); (..., 4) (w, x, y, z), broadcastable."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
