@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from tripose.augment.background import FractalNoise, SmoothColour, WhiteNoise, fill
 from tripose.augment.inplane import rotate_pose
 from tripose.data.cache import cache_key, load_or_build
 from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec, build_sets
@@ -129,23 +128,3 @@ def test_triplets_puller_nearest_pusher_rules(tiny_sets):
     assert (t.puller != s.puller[t.anchor]).any()  # some rolls do move the puller
 
 
-@pytest.mark.parametrize("gen", [WhiteNoise(), FractalNoise(), SmoothColour()])
-def test_backgrounds_fill_only_outside_mask_and_replay(gen):
-    B, S = 4, 32
-    rgb, depth = torch.zeros(B, 3, S, S), torch.ones(B, 1, S, S)
-    mask = torch.zeros(B, 1, S, S, dtype=torch.bool)
-    mask[..., 8:24, 8:24] = True
-    bg1 = gen(B, S, torch.Generator().manual_seed(1))
-    bg2 = gen(B, S, torch.Generator().manual_seed(1))
-    for u, v in zip(bg1, bg2):
-        assert torch.equal(u, v)
-    r, d = fill(rgb, depth, mask, *bg1)
-    assert (r[mask.expand_as(r)] == 0).all() and (d[mask] == 1).all()
-    assert r[~mask.expand_as(r)].std() > 0.01
-    assert 0 <= float(r.min()) and float(r.max()) <= 1 and 0 <= float(d.min()) and float(d.max()) <= 1
-
-
-def test_white_noise_statistics():
-    rgb, _ = WhiteNoise()(64, 32, torch.Generator().manual_seed(0))
-    assert float(rgb.mean()) == pytest.approx(0.5, abs=0.01)
-    assert float(rgb.var()) == pytest.approx(1 / 12, abs=0.005)

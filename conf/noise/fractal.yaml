@@ -1,5 +1,7 @@
-# Octaves of smooth noise behind the training anchors, in colour and depth.
+# Octaves of gradient noise behind the training anchors, in colour and depth.
 _target_: tripose.augment.background.FractalNoise
-base_cells: 2
-octaves: 4
-gain: 0.5
+base_cells: 2     # lattice cells of the first octave
+octaves: 4        # each doubles the frequency
+gain: 0.5         # amplitude factor per octave
+min_span: 0.05    # smallest value range per plane after the random contrast stretch
+seed: ${seed}

@@ -1,1 +1,3 @@
+# Uniform [0, 1] noise per pixel behind the training anchors (colour planes and depth).
 _target_: tripose.augment.background.WhiteNoise
+seed: ${seed}

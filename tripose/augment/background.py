@@ -1,123 +1,319 @@
-"""Background fills for synthetic patches, applied where the object mask is 0.
+"""Background noises for synthetic patches, as kornia augmentations on the CPU.
 
-Every generator samples colour and depth backgrounds for a batch from a ``torch.Generator``
-(same seed, same backgrounds) and :func:`fill` pastes them behind the object.
+The patches of a batch travel packed in one tensor, so that colour, depth and mask stay
+consistent through kornia: ``(B, 5, S, S)`` = colour (3 planes, [0, 1]), normalised depth
+(1 plane, 1 = far) and the object mask (1 plane, 0/1); see :func:`pack` and :func:`unpack`.
+Every noise fills the pixels where the mask is 0 (normals, derived from depth later, follow
+the filled depth). Parameters are drawn by ``generate_parameters`` from the noise's own seeded
+generator and applied by ``apply_transform``, so ``noise(x, params=noise._params)`` replays a
+batch exactly.
 """
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import torch
 import torch.nn.functional as F
+from kornia.augmentation import AugmentationBase2D
+
+
+def pack(rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """(B, 3, S, S) colour, (B, 1, S, S) depth, (B, 1, S, S) bool mask -> (B, 5, S, S) float32."""
+    return torch.cat([rgb.float(), depth.float(), mask.float()], dim=1)
+
+
+def unpack(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Inverse of :func:`pack`: (colour, depth, bool mask)."""
+    return x[:, :3], x[:, 3:4], x[:, 4:5] > 0.5
 
 
 def fill(
     rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, bg_rgb: torch.Tensor, bg_depth: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Pastes backgrounds behind the object.
-
-    Args:
-        rgb: (B, 3, S, S) colour in [0, 1].
-        depth: (B, 1, S, S) normalised depth.
-        mask: (B, 1, S, S) bool object pixels.
-        bg_rgb: (B, 3, S, S) background colour.
-        bg_depth: (B, 1, S, S) background normalised depth.
-
-    Returns:
-        The filled (rgb, depth).
-    """
+    """Pastes backgrounds behind the object: (B, 3|1, S, S) each, ``mask`` bool; returns (rgb, depth)."""
     return torch.where(mask, rgb, bg_rgb), torch.where(mask, depth, bg_depth)
 
 
-def value_noise(
-    shape: tuple[int, int, int, int], cells: int, generator: torch.Generator
-) -> torch.Tensor:
-    """Smooth noise in [0, 1]: uniform values on a ``cells`` x ``cells`` grid, bilinearly upsampled.
+def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torch.Generator) -> torch.Tensor:
+    """Gradient (Perlin) noise: random unit gradients on a lattice, quintic-faded; about [-1, 1].
 
     Args:
         shape: (B, C, S, S) output shape.
-        cells: grid cells across the patch (>= 1).
+        cells: lattice cells across the patch (>= 1).
 
     Returns:
         (B, C, S, S) noise.
     """
     b, c, h, w = shape
-    grid = torch.rand((b, c, cells + 1, cells + 1), generator=generator)
-    return F.interpolate(grid, size=(h, w), mode="bilinear", align_corners=True)
+    theta = torch.rand((b, c, cells + 1, cells + 1), generator=generator) * (2 * math.pi)
+    gx, gy = torch.cos(theta), torch.sin(theta)
+    # Pixel centres in lattice units, their cell and the offset inside it.
+    ys = (torch.arange(h) + 0.5) * cells / h
+    xs = (torch.arange(w) + 0.5) * cells / w
+    y0, x0 = ys.floor().long().clamp(max=cells - 1), xs.floor().long().clamp(max=cells - 1)
+    fy, fx = ys - y0, xs - x0
+
+    def corner(dy: int, dx: int) -> torch.Tensor:
+        gyc = gy[:, :, y0 + dy][:, :, :, x0 + dx]
+        gxc = gx[:, :, y0 + dy][:, :, :, x0 + dx]
+        return gxc * (fx - dx)[None, None, None, :] + gyc * (fy - dy)[None, None, :, None]
+
+    def fade(t: torch.Tensor) -> torch.Tensor:
+        return t * t * t * (t * (t * 6 - 15) + 10)
+
+    u, v = fade(fx)[None, None, None, :], fade(fy)[None, None, :, None]
+    top = corner(0, 0) * (1 - u) + corner(0, 1) * u
+    bottom = corner(1, 0) * (1 - u) + corner(1, 1) * u
+    return (top * (1 - v) + bottom * v) * math.sqrt(2)
 
 
-class NoBackground:
-    """Leaves the black (colour 0, depth far) background of the renders."""
-
-    def __call__(self, batch: int, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor] | None:
-        return None
-
-
-class WhiteNoise:
-    """Uniform [0, 1] noise per pixel, per colour channel, and for depth."""
-
-    def __call__(self, batch: int, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        return (
-            torch.rand((batch, 3, size, size), generator=generator),
-            torch.rand((batch, 1, size, size), generator=generator),
-        )
+def _stretch(x: torch.Tensor, generator: torch.Generator, min_span: float) -> torch.Tensor:
+    """Maps each (sample, plane) of ``x`` onto a random sub-range [lo, lo + span] of [0, 1]."""
+    b, c = x.shape[:2]
+    span = min_span + (1 - min_span) * torch.rand((b, c, 1, 1), generator=generator)
+    lo = torch.rand((b, c, 1, 1), generator=generator) * (1 - span)
+    mn, mx = x.amin(dim=(2, 3), keepdim=True), x.amax(dim=(2, 3), keepdim=True)
+    return lo + span * (x - mn) / (mx - mn + 1e-6)
 
 
-class FractalNoise:
-    """Octaves of value noise summed with a gain per octave (a fractal, 1/f-like texture).
+class BackgroundNoise(AugmentationBase2D):
+    """Base class: fills the background of packed patches (see the module note).
+
+    Subclasses implement :meth:`sample` (parameters for a batch, from ``self.generator``) and
+    :meth:`draw` (the colour and depth backgrounds those parameters describe).
 
     Args:
-        base_cells: grid cells of the first octave.
-        octaves: number of octaves; each doubles the frequency.
-        gain: amplitude factor from one octave to the next.
+        seed: seed of the noise's own generator.
     """
 
-    def __init__(self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5) -> None:
+    def __init__(self, seed: int = 0) -> None:
+        super().__init__(p=1.0, same_on_batch=False, keepdim=False)
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def draw(self, params: dict[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+    def generate_parameters(self, batch_shape: tuple[int, ...]) -> dict[str, torch.Tensor]:
+        if len(batch_shape) != 4 or batch_shape[1] != 5:
+            raise ValueError(f"background noises take packed (B, 5, S, S) patches, got {tuple(batch_shape)}")
+        return self.sample(batch_shape[0], batch_shape[-1])
+
+    def apply_transform(
+        self, input: torch.Tensor, params: dict[str, torch.Tensor], flags: dict[str, Any], transform: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        rgb, depth, mask = unpack(input)
+        bg_rgb, bg_depth = self.draw(params, input)
+        rgb, depth = fill(rgb, depth, mask, bg_rgb.clamp(0, 1), bg_depth.clamp(0, 1))
+        return pack(rgb, depth, mask)
+
+    def fill_batch(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Convenience: fills unpacked patches; returns (rgb, depth)."""
+        out = self(pack(rgb, depth, mask))
+        return out[:, :3], out[:, 3:4]
+
+
+class NoBackground(BackgroundNoise):
+    """``noise=none``: leaves the renders' black background (colour 0, depth far)."""
+
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        return {}
+
+    def draw(self, params, x):
+        return x[:, :3], x[:, 3:4]
+
+
+class WhiteNoise(BackgroundNoise):
+    """``noise=white``: uniform [0, 1] per pixel, per colour plane, and for depth."""
+
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        return {"values": torch.rand((batch, 4, size, size), generator=self.generator)}
+
+    def draw(self, params, x):
+        v = params["values"]
+        return v[:, :3], v[:, 3:]
+
+
+class FractalNoise(BackgroundNoise):
+    """``noise=fractal``: octaves of gradient noise, each twice the frequency of the last.
+
+    Each sample's colour planes and depth are then stretched to a random offset and contrast,
+    so that nearly flat colours, gentle gradients and busy textures all occur.
+
+    Args:
+        base_cells: lattice cells of the first octave.
+        octaves: number of octaves.
+        gain: amplitude factor from one octave to the next.
+        min_span: smallest value range of a plane after stretching.
+    """
+
+    def __init__(self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0) -> None:
+        super().__init__(seed)
         if base_cells < 1:
             raise ValueError(f"noise.base_cells must be >= 1, got {base_cells}")
         if octaves < 1:
             raise ValueError(f"noise.octaves must be >= 1, got {octaves}")
         if not 0 < gain <= 1:
             raise ValueError(f"noise.gain must be in (0, 1], got {gain}")
-        self.base_cells, self.octaves, self.gain = base_cells, octaves, gain
+        if not 0 < min_span <= 1:
+            raise ValueError(f"noise.min_span must be in (0, 1], got {min_span}")
+        self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
 
-    def __call__(self, batch: int, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
         total = torch.zeros((batch, 4, size, size))
-        weight = 0.0
         for o in range(self.octaves):
-            a = self.gain**o
-            total += a * value_noise((batch, 4, size, size), min(self.base_cells * 2**o, size), generator)
-            weight += a
-        total /= weight
-        # Stretch each sample's values to a random offset and contrast (per channel), so that
-        # nearly flat colours, gentle gradients and busy textures all occur.
-        span = 0.05 + 0.95 * torch.rand((batch, 4, 1, 1), generator=generator)
-        lo = torch.rand((batch, 4, 1, 1), generator=generator) * (1 - span)
-        hi = lo + span
-        mn = total.amin(dim=(2, 3), keepdim=True)
-        mx = total.amax(dim=(2, 3), keepdim=True)
-        total = lo + (hi - lo) * (total - mn) / (mx - mn + 1e-6)
-        return total[:, :3], total[:, 3:]
+            cells = min(self.base_cells * 2**o, size)
+            total += self.gain**o * gradient_noise((batch, 4, size, size), cells, self.generator)
+        return {"values": _stretch(total, self.generator, self.min_span)}
+
+    def draw(self, params, x):
+        v = params["values"]
+        return v[:, :3], v[:, 3:]
 
 
-class SmoothColour:
-    """A random colour with gentle smooth variation and a tilted depth plane behind the object.
+class Shapes(BackgroundNoise):
+    """``noise=shapes``: random ellipses and polygons of uniform colour at depths near the object's.
 
-    Used for the rendered test set: a background family unlike the training fills.
+    Shapes are painted one over the other on a random uniform base. With probability
+    ``p_foreground`` per sample, ``foreground`` more shapes are painted over the object as
+    well, in front of it (partial occlusion, as clutter does in real scenes).
+
+    Args:
+        count: shapes behind the object per sample.
+        min_size, max_size: shape radius as a fraction of the patch side.
+        depth_spread: shape depths are the object's mean depth + U(-spread/2, spread), normalised.
+        p_foreground: probability that a sample also gets shapes over the object.
+        foreground: number of such shapes.
     """
 
-    def __call__(self, batch: int, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-        base = torch.rand((batch, 3, 1, 1), generator=generator)
-        cells = int(torch.randint(2, 6, (1,), generator=generator))
-        rgb = (base + 0.35 * (value_noise((batch, 3, size, size), cells, generator) - 0.5)).clamp(0, 1)
-        ys, xs = torch.meshgrid(torch.linspace(-0.5, 0.5, size), torch.linspace(-0.5, 0.5, size), indexing="ij")
-        a = 0.55 + 0.45 * torch.rand((batch, 1, 1, 1), generator=generator)
-        bx, by = (torch.rand((2, batch, 1, 1, 1), generator=generator) - 0.5) * 0.6
-        depth = (a + bx * xs + by * ys).clamp(0, 1)
+    def __init__(
+        self, count: int = 12, min_size: float = 0.05, max_size: float = 0.35, depth_spread: float = 0.4,
+        p_foreground: float = 0.0, foreground: int = 1, seed: int = 0,
+    ) -> None:
+        super().__init__(seed)
+        if count < 1 or foreground < 0:
+            raise ValueError(f"noise.count must be >= 1 and noise.foreground >= 0, got {count}, {foreground}")
+        if not 0 < min_size <= max_size:
+            raise ValueError(f"noise.min_size/max_size must satisfy 0 < min <= max, got {min_size}, {max_size}")
+        if not 0 <= p_foreground <= 1:
+            raise ValueError(f"noise.p_foreground must be in [0, 1], got {p_foreground}")
+        self.count, self.min_size, self.max_size = count, min_size, max_size
+        self.depth_spread, self.p_foreground, self.foreground = depth_spread, p_foreground, foreground
+
+    def _shapes(self, batch: int, n: int) -> dict[str, torch.Tensor]:
+        g = self.generator
+        r = lambda *s: torch.rand((batch, n, *s), generator=g)  # noqa: E731
+        return {
+            "centre": r(2), "radius": self.min_size + (self.max_size - self.min_size) * r(2), "angle": r() * math.pi,
+            # 0 = ellipse, 3..6 = polygon with that many sides
+            "sides": torch.where(r() < 0.5, 0, torch.randint(3, 7, (batch, n), generator=g)).float(),
+            "colour": r(3), "depth": r(),
+        }
+
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        back = self._shapes(batch, self.count)
+        front = self._shapes(batch, max(self.foreground, 1))
+        return {
+            "base": torch.rand((batch, 4), generator=self.generator),
+            **{f"back_{k}": v for k, v in back.items()},
+            **{f"front_{k}": v for k, v in front.items()},
+            "front_on": torch.rand(batch, generator=self.generator) < self.p_foreground,
+        }
+
+    @staticmethod
+    def _inside(p: dict[str, torch.Tensor], prefix: str, size: int) -> torch.Tensor:
+        """(B, n, S, S) bool: pixels inside each shape."""
+        c = torch.linspace(0, 1, size)
+        ys, xs = torch.meshgrid(c, c, indexing="ij")
+        centre, radius, angle, sides = (p[f"{prefix}_{k}"] for k in ("centre", "radius", "angle", "sides"))
+        dx = xs - centre[..., 0, None, None]
+        dy = ys - centre[..., 1, None, None]
+        ca, sa = torch.cos(angle)[..., None, None], torch.sin(angle)[..., None, None]
+        u, v = ca * dx + sa * dy, -sa * dx + ca * dy
+        ellipse = (u / radius[..., 0, None, None]) ** 2 + (v / radius[..., 1, None, None]) ** 2 <= 1
+        # Regular polygon of circumradius radius[0]: inside if the distance along the polar angle
+        # stays under the polygon's edge at that angle.
+        k = sides.clamp(min=3)[..., None, None]
+        phi = torch.atan2(v, u) % (2 * math.pi / k)
+        edge = radius[..., 0, None, None] * torch.cos(math.pi / k) / torch.cos(phi - math.pi / k)
+        polygon = torch.sqrt(u * u + v * v) <= edge
+        return torch.where(sides[..., None, None] == 0, ellipse, polygon)
+
+    def _paint(self, rgb, depth, p, prefix, size, depth_of, only=None):
+        inside = self._inside(p, prefix, size)
+        if only is not None:
+            inside = inside & only[:, None, None, None]
+        colour, d = p[f"{prefix}_colour"], depth_of(p[f"{prefix}_depth"])
+        for i in range(inside.shape[1]):
+            m = inside[:, i : i + 1]
+            rgb = torch.where(m, colour[:, i, :, None, None], rgb)
+            depth = torch.where(m, d[:, i, None, None, None], depth)
         return rgb, depth
 
+    def draw(self, params, x):
+        size = x.shape[-1]
+        rgb, depth, mask = unpack(x)
+        m = mask.float()
+        obj_depth = (depth * m).sum(dim=(1, 2, 3)) / m.sum(dim=(1, 2, 3)).clamp(min=1)
+        obj_depth = torch.where(m.sum(dim=(1, 2, 3)) > 0, obj_depth, torch.full_like(obj_depth, 0.5))
+        spread = self.depth_spread
+        behind = lambda u: obj_depth[:, None] - spread / 2 + 1.5 * spread * u  # noqa: E731
+        base = params["base"]
+        bg_rgb = base[:, :3, None, None].expand(-1, -1, size, size)
+        bg_depth = (obj_depth[:, None, None, None] + spread * base[:, 3, None, None, None]).expand(-1, -1, size, size)
+        bg_rgb, bg_depth = self._paint(bg_rgb, bg_depth, params, "back", size, behind)
+        return bg_rgb, bg_depth
 
-def make_background(kind: str, **kwargs: float) -> NoBackground | WhiteNoise | FractalNoise | SmoothColour:
-    """Background generator by name (``noise.kind``): none | white | fractal | smooth."""
-    kinds = {"none": NoBackground, "white": WhiteNoise, "fractal": FractalNoise, "smooth": SmoothColour}
-    if kind not in kinds:
-        raise ValueError(f"noise.kind: unknown background {kind!r}; choose from {sorted(kinds)}")
-    return kinds[kind](**kwargs)
+    def apply_transform(self, input, params, flags, transform=None):
+        out = super().apply_transform(input, params, flags, transform)
+        if self.p_foreground == 0 or self.foreground == 0:
+            return out
+        rgb, depth, mask = unpack(out)
+        obj_depth = (input[:, 3:4] * input[:, 4:5]).sum(dim=(1, 2, 3)) / input[:, 4:5].sum(dim=(1, 2, 3)).clamp(min=1)
+        spread = self.depth_spread
+        in_front = lambda u: (obj_depth[:, None] - spread * (0.5 + 0.5 * u)).clamp(min=0)  # noqa: E731
+        rgb, depth = self._paint(rgb, depth, params, "front", input.shape[-1], in_front, only=params["front_on"])
+        return pack(rgb, depth, mask)
+
+
+class SmoothColour(BackgroundNoise):
+    """``noise=smooth``: a random colour with gentle variation and a tilted depth plane.
+
+    Used for the rendered val/test sets: a background family the training fills never use.
+    """
+
+    def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        g = self.generator
+        cells = int(torch.randint(2, 6, (1,), generator=g))
+        return {
+            "base": torch.rand((batch, 3, 1, 1), generator=g),
+            "variation": gradient_noise((batch, 3, size, size), cells, g),
+            "plane": torch.rand((batch, 3), generator=g),
+        }
+
+    def draw(self, params, x):
+        size = x.shape[-1]
+        rgb = params["base"] + 0.175 * params["variation"]
+        c = torch.linspace(-0.5, 0.5, size)
+        ys, xs = torch.meshgrid(c, c, indexing="ij")
+        a, bx, by = params["plane"].unbind(-1)
+        depth = (0.55 + 0.45 * a)[:, None, None] + ((bx - 0.5) * 0.6)[:, None, None] * xs + ((by - 0.5) * 0.6)[:, None, None] * ys
+        return rgb, depth[:, None]
+
+
+#: ``noise.kind`` names.
+KINDS = {"none": NoBackground, "white": WhiteNoise, "fractal": FractalNoise, "shapes": Shapes, "smooth": SmoothColour}
+
+
+def make_background(kind: str, **kwargs: Any) -> BackgroundNoise:
+    """Background noise by name (``noise.kind``); ``real`` lives in :mod:`tripose.augment.real`."""
+    if kind == "real":
+        from tripose.augment.real import RealBackgrounds
+
+        return RealBackgrounds(**kwargs)
+    if kind not in KINDS:
+        raise ValueError(f"noise.kind: unknown background {kind!r}; choose from {sorted([*KINDS, 'real'])}")
+    return KINDS[kind](**kwargs)

@@ -11,7 +11,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
-from tripose.augment.background import fill
+from tripose.augment.background import BackgroundNoise
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
@@ -23,7 +23,7 @@ class TripletBatches(IterableDataset):
     """``steps`` online batches per epoch of ``batch`` triplets, anchors on filled backgrounds."""
 
     def __init__(
-        self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background, fmt: InputFormat,
+        self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
@@ -47,9 +47,8 @@ class TripletBatches(IterableDataset):
         rgb_a, depth_a, mask_a = tr.rgb[a].float() / 255, tr.depth[a].float(), tr.mask[a]
         if roll is not None:  # roll before filling, so the corners it uncovers get background too
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
-        bg = self.background(self.batch, rgb_a.shape[-1], g)
-        if bg is not None:
-            rgb_a, depth_a = fill(rgb_a, depth_a, mask_a, *bg)
+        if self.background is not None:
+            rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         x = [self.fmt(rgb_a, depth_a)]
         for idx in (p, k):
             normals = self.db_normals[idx] if self.db_normals is not None else None
@@ -87,13 +86,13 @@ class TriposeDataModule(L.LightningDataModule):
         views, patch, val, test: set specifications.
         fmt: how patches become network input (channels, colour normalisation, cube).
         inplane: random in-plane rolls of the anchors (``augment.inplane_deg``), or None.
-        background: training background generator (``augment.background``).
+        background: training background noise (``noise``, :mod:`tripose.augment.background`).
         batch_size: triplets per step.
         steps_per_epoch: online batches per epoch.
         p_same_object: probability that a pusher shows the anchor's object.
         near_k, p_near: near-pose pushers (see :class:`TripletSampler`).
         cache_dir: where prepared sets are cached.
-        seed: triplet and background seed.
+        seed: triplet seed (the noise has its own, ``noise.seed``).
         eval_batch_size: patches per eval batch.
     """
 
@@ -105,7 +104,7 @@ class TriposeDataModule(L.LightningDataModule):
         val: EvalSpec,
         test: EvalSpec,
         fmt: InputFormat,
-        background,
+        background: BackgroundNoise | None,
         inplane: InplaneJitter | None = None,
         batch_size: int = 100,
         steps_per_epoch: int = 100,

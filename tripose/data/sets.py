@@ -14,7 +14,7 @@ import torch
 import trimesh
 from tqdm.auto import tqdm
 
-from tripose.augment.background import SmoothColour, fill
+from tripose.augment.background import SmoothColour
 from tripose.data.cache import load_or_build
 from tripose.data.patches import extract
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
@@ -144,14 +144,16 @@ def render_patches(
     }
 
 
+#: Identifies the val/test background family in cache keys: bump it when SmoothColour changes.
+EVAL_BACKGROUND = "smooth-v2"
+
+
 def fill_backgrounds(arrays: dict[str, np.ndarray], seed: int) -> dict[str, np.ndarray]:
     """Pastes :class:`SmoothColour` backgrounds behind every patch (for val/test sets)."""
-    g = torch.Generator().manual_seed(seed)
     rgb = torch.from_numpy(arrays["rgb"]).float() / 255
     depth = torch.from_numpy(arrays["depth"]).float()
     mask = torch.from_numpy(arrays["mask"])
-    bg_rgb, bg_depth = SmoothColour()(len(rgb), rgb.shape[-1], g)
-    rgb, depth = fill(rgb, depth, mask, bg_rgb, bg_depth)
+    rgb, depth = SmoothColour(seed=seed).fill_batch(rgb, depth, mask)
     return {**arrays, "rgb": (rgb * 255).round().to(torch.uint8).numpy(), "depth": depth.half().numpy()}
 
 
@@ -203,8 +205,8 @@ def build_sets(
     plans = {
         "db": ({"level": views.db_level, "inplane": True}, lambda: grid(views.db_level, True), None),
         "train": ({"level": views.train_level, "inplane": views.inplane}, lambda: grid(views.train_level, views.inplane), None),
-        "val": (asdict(val), lambda: rand(val), val.seed + 1),
-        "test": (asdict(test), lambda: rand(test), test.seed + 1),
+        "val": ({**asdict(val), "background": EVAL_BACKGROUND}, lambda: rand(val), val.seed + 1),
+        "test": ({**asdict(test), "background": EVAL_BACKGROUND}, lambda: rand(test), test.seed + 1),
     }
     sets, hits = {}, {}
     try:

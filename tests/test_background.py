@@ -1,0 +1,85 @@
+"""Background noises: kornia augmentations that fill outside the mask, seeded and replayable."""
+from __future__ import annotations
+
+import pytest
+import torch
+from kornia.augmentation import AugmentationBase2D
+
+from tripose.augment.background import (
+    FractalNoise, NoBackground, Shapes, SmoothColour, WhiteNoise, gradient_noise, make_background, pack, unpack,
+)
+
+NOISES = [WhiteNoise, FractalNoise, Shapes, SmoothColour]
+
+
+def _batch(b: int = 6, s: int = 32) -> torch.Tensor:
+    rgb = torch.full((b, 3, s, s), 0.25)
+    depth = torch.ones(b, 1, s, s)
+    mask = torch.zeros(b, 1, s, s, dtype=torch.bool)
+    mask[..., 10:22, 10:22] = True
+    depth[mask] = 0.5
+    return pack(rgb, depth, mask)
+
+
+@pytest.mark.parametrize("cls", NOISES)
+def test_fills_only_outside_the_mask(cls):
+    x = _batch()
+    rgb, depth, mask = unpack(cls(seed=1)(x))
+    assert isinstance(cls(), AugmentationBase2D)
+    assert torch.all(rgb[mask.expand_as(rgb)] == 0.25) and torch.all(depth[mask] == 0.5)
+    assert torch.equal(mask, unpack(x)[2])
+    outside = rgb[~mask.expand_as(rgb)]
+    assert outside.std() > 0.02  # something was painted
+    assert 0 <= float(rgb.min()) and float(rgb.max()) <= 1 and 0 <= float(depth.min()) and float(depth.max()) <= 1
+
+
+@pytest.mark.parametrize("cls", NOISES)
+def test_seeded_and_replayable(cls):
+    x = _batch()
+    a, b = cls(seed=3), cls(seed=3)
+    out_a, out_b = a(x), b(x)
+    assert torch.equal(out_a, out_b)  # same seed, same batch
+    assert not torch.equal(a(x), out_a)  # the next batch differs
+    assert torch.equal(a(x, params=a._params), a(x, params=a._params))  # replay of the last params
+    assert not torch.equal(cls(seed=4)(x), out_a)
+
+
+def test_none_leaves_black_and_far():
+    x = _batch()
+    assert torch.equal(NoBackground()(x), x)
+
+
+def test_white_noise_statistics():
+    rgb, depth, mask = unpack(WhiteNoise(seed=0)(_batch(64)))
+    v = rgb[~mask.expand_as(rgb)]
+    assert float(v.mean()) == pytest.approx(0.5, abs=0.01)
+    assert float(v.var()) == pytest.approx(1 / 12, abs=0.005)
+
+
+def test_gradient_noise_is_smooth_and_centred():
+    g = torch.Generator().manual_seed(0)
+    n = gradient_noise((8, 1, 64, 64), 4, g)
+    assert abs(float(n.mean())) < 0.1 and float(n.abs().max()) <= 1.01
+    # neighbouring pixels are close (a smooth field), unlike white noise
+    assert float((n[..., 1:] - n[..., :-1]).abs().mean()) < 0.2 * float(n.std())  # white noise: ~1.1
+
+
+def test_fractal_config_errors():
+    with pytest.raises(ValueError, match="noise.octaves"):
+        FractalNoise(octaves=0)
+    with pytest.raises(ValueError, match="noise.kind"):
+        make_background("plasma")
+
+
+def test_shapes_depth_near_object_and_foreground_clutter():
+    x = _batch(32)
+    _, depth, mask = unpack(Shapes(seed=0, depth_spread=0.4)(x))
+    bg = depth[~mask]
+    assert float(bg.min()) >= 0.5 - 0.2 - 1e-6  # never more than spread/2 in front of the object
+    assert float((bg - 0.5).abs().median()) < 0.4
+    occluding = Shapes(seed=0, p_foreground=1.0, foreground=2, max_size=0.5)
+    rgb, depth, mask = unpack(occluding(x))
+    inside = mask.expand_as(depth)
+    changed = depth[inside] < 0.5
+    assert changed.any()  # clutter in front of the object
+    assert float(depth[inside][changed].max()) < 0.5
