@@ -42,3 +42,21 @@ def test_short_training_learns_three_objects(tmp_path):
     assert m["test/classification"] >= 0.9
     assert m["test/acc_40"] >= 0.6
     assert m["train/steps"] == 300
+
+
+@pytest.mark.parametrize("noise", ["shapes", "fractal"])
+def test_tiny_rgbd_normals_training_and_preview(tmp_path, noise):
+    # The 7-plane input (colour, depth, normals) trains end to end, and the preview writes its grids.
+    import cv2
+
+    from tripose.preview import run as preview
+
+    out = tmp_path / "run"
+    over = TINY + [f"paths.cache_dir={tmp_path / 'cache'}", "patch.channels=[rgb,depth,normals]", f"noise={noise}"]
+    m = run(compose(over, output_dir=out))
+    assert 0.0 <= m["test/classification"] <= 1.0
+    paths = preview(compose(over, output_dir=out), batches=2, count=4)
+    assert [p.name for p in paths] == ["batch_0.png", "batch_1.png"]
+    img = cv2.imread(str(paths[0]))
+    assert img.shape == (3 * (32 + 4), 4 * (3 * 32 + 4), 3)
+    assert img.std() > 10  # not blank

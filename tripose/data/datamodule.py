@@ -38,8 +38,12 @@ class TripletBatches(IterableDataset):
         for _ in range(self.steps):
             yield self.make_batch()
 
-    def make_batch(self) -> dict[str, torch.Tensor]:
-        """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers; plus objects and poses."""
+    def make_batch(self, return_raw: bool = False):
+        """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers; plus objects and poses.
+
+        With ``return_raw``, also the patches before normalisation (for previews):
+        ``rgb_<role>`` (B, 3, S, S) and ``depth_<role>`` (B, 1, S, S) for anchor, puller, pusher.
+        """
         g = self.sampler.generator
         roll = self.inplane(self.batch, g) if self.inplane is not None else None
         a, p, k, _, q_a = self.sampler.sample(self.batch, roll)
@@ -50,14 +54,18 @@ class TripletBatches(IterableDataset):
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         x = [self.fmt(rgb_a, depth_a)]
-        for idx in (p, k):
+        raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
+        for role, idx in (("puller", p), ("pusher", k)):
             normals = self.db_normals[idx] if self.db_normals is not None else None
-            x.append(self.fmt(db.rgb[idx].float() / 255, db.depth[idx].float(), normals))
-        return {
+            rgb, depth = db.rgb[idx].float() / 255, db.depth[idx].float()
+            x.append(self.fmt(rgb, depth, normals))
+            raw.update({f"rgb_{role}": rgb, f"depth_{role}": depth})
+        batch = {
             "x": torch.cat(x),
             "obj_anchor": tr.obj[a], "obj_pusher": db.obj[k],
             "q_anchor": q_a, "q_pusher": db.q[k],
         }
+        return (batch, raw) if return_raw else batch
 
 
 class EvalBatches(Dataset):
