@@ -83,3 +83,34 @@ def test_shapes_depth_near_object_and_foreground_clutter():
     changed = depth[inside] < 0.5
     assert changed.any()  # clutter in front of the object
     assert float(depth[inside][changed].max()) < 0.5
+
+
+def test_gradient_noise_matches_the_per_pixel_definition():
+    g = torch.Generator().manual_seed(2)
+    n = gradient_noise((1, 1, 12, 12), 3, g)
+    theta = torch.rand((1, 1, 4, 4), generator=torch.Generator().manual_seed(2)) * (2 * torch.pi)
+    fade = lambda t: t * t * t * (t * (t * 6 - 15) + 10)  # noqa: E731
+    for y in range(12):
+        for x in range(12):
+            ty, tx = (y + 0.5) * 3 / 12, (x + 0.5) * 3 / 12
+            y0, x0 = min(int(ty), 2), min(int(tx), 2)
+            fy, fx = ty - y0, tx - x0
+            val = 0.0
+            for dy in (0, 1):
+                for dx in (0, 1):
+                    a = theta[0, 0, y0 + dy, x0 + dx]
+                    dot = torch.cos(a) * (fx - dx) + torch.sin(a) * (fy - dy)
+                    wy = fade(torch.tensor(fy)) if dy else 1 - fade(torch.tensor(fy))
+                    wx = fade(torch.tensor(fx)) if dx else 1 - fade(torch.tensor(fx))
+                    val = val + wy * wx * dot
+            assert float(n[0, 0, y, x]) == pytest.approx(float(val) * 2**0.5, abs=1e-5)
+
+
+def test_fractal_is_the_gain_weighted_sum_of_octaves():
+    f = FractalNoise(base_cells=2, octaves=3, gain=0.5, min_span=1.0, seed=0)
+    g = torch.Generator().manual_seed(0)
+    want = sum(0.5**o * gradient_noise((2, 4, 32, 32), 2 * 2**o, g) for o in range(3))
+    got = f.sample(2, 32)["values"]
+    # min_span=1 stretches each plane to exactly [0, 1]: compare after the same min-max map.
+    mn, mx = want.amin(dim=(2, 3), keepdim=True), want.amax(dim=(2, 3), keepdim=True)
+    assert torch.allclose(got, (want - mn) / (mx - mn + 1e-6), atol=1e-4)

@@ -35,8 +35,34 @@ def fill(
     return torch.where(mask, rgb, bg_rgb), torch.where(mask, depth, bg_depth)
 
 
+def _fade(t: torch.Tensor) -> torch.Tensor:
+    return t * t * t * (t * (t * 6 - 15) + 10)
+
+
+def _axis_weights(n: int, cells: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-axis interpolation matrices of gradient noise, (n, cells + 1) each.
+
+    ``W[p, i]`` is the fade weight of lattice line ``i`` at pixel ``p``; ``Wg[p, i]`` the same weight
+    times the pixel's offset from that line (the factor a gradient along this axis multiplies).
+    """
+    t = (torch.arange(n) + 0.5) * cells / n
+    i0 = t.floor().long().clamp(max=cells - 1)
+    f = t - i0
+    s = _fade(f)
+    rows = torch.arange(n)
+    W = torch.zeros(n, cells + 1)
+    Wg = torch.zeros(n, cells + 1)
+    W[rows, i0], W[rows, i0 + 1] = 1 - s, s
+    Wg[rows, i0], Wg[rows, i0 + 1] = (1 - s) * f, s * (f - 1)
+    return W, Wg
+
+
 def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torch.Generator) -> torch.Tensor:
     """Gradient (Perlin) noise: random unit gradients on a lattice, quintic-faded; about [-1, 1].
+
+    The value at a pixel is the fade-weighted sum, over its cell's 4 corners, of each corner's
+    gradient dotted with the pixel's offset from it. That sum separates into x and y factors, so
+    a whole octave is two small batched matrix products instead of per-pixel gathers.
 
     Args:
         shape: (B, C, S, S) output shape.
@@ -47,25 +73,10 @@ def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torc
     """
     b, c, h, w = shape
     theta = torch.rand((b, c, cells + 1, cells + 1), generator=generator) * (2 * math.pi)
-    gx, gy = torch.cos(theta), torch.sin(theta)
-    # Pixel centres in lattice units, their cell and the offset inside it.
-    ys = (torch.arange(h) + 0.5) * cells / h
-    xs = (torch.arange(w) + 0.5) * cells / w
-    y0, x0 = ys.floor().long().clamp(max=cells - 1), xs.floor().long().clamp(max=cells - 1)
-    fy, fx = ys - y0, xs - x0
-
-    def corner(dy: int, dx: int) -> torch.Tensor:
-        gyc = gy[:, :, y0 + dy][:, :, :, x0 + dx]
-        gxc = gx[:, :, y0 + dy][:, :, :, x0 + dx]
-        return gxc * (fx - dx)[None, None, None, :] + gyc * (fy - dy)[None, None, :, None]
-
-    def fade(t: torch.Tensor) -> torch.Tensor:
-        return t * t * t * (t * (t * 6 - 15) + 10)
-
-    u, v = fade(fx)[None, None, None, :], fade(fy)[None, None, :, None]
-    top = corner(0, 0) * (1 - u) + corner(0, 1) * u
-    bottom = corner(1, 0) * (1 - u) + corner(1, 1) * u
-    return (top * (1 - v) + bottom * v) * math.sqrt(2)
+    gx, gy = torch.cos(theta), torch.sin(theta)  # indexed [.., y, x]
+    Wy, Wgy = _axis_weights(h, cells)
+    Wx, Wgx = _axis_weights(w, cells)
+    return (Wy @ gx @ Wgx.T + Wgy @ gy @ Wx.T) * math.sqrt(2)
 
 
 def _stretch(x: torch.Tensor, generator: torch.Generator, min_span: float) -> torch.Tensor:
@@ -163,10 +174,27 @@ class FractalNoise(BackgroundNoise):
         self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
 
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
-        total = torch.zeros((batch, 4, size, size))
-        for o in range(self.octaves):
-            cells = min(self.base_cells * 2**o, size)
-            total += self.gain**o * gradient_noise((batch, 4, size, size), cells, self.generator)
+        # All octaves in one pair of matrix products: the lattices sit side by side and each
+        # octave's gain is folded into its interpolation weights.
+        cells = [min(self.base_cells * 2**o, size) for o in range(self.octaves)]
+        theta = [torch.rand((batch, 4, c + 1, c + 1), generator=self.generator) * (2 * math.pi) for c in cells]
+        n = sum(c + 1 for c in cells)
+        gx = torch.zeros((batch, 4, n, n))
+        gy = torch.zeros((batch, 4, n, n))
+        ws = {k: [] for k in ("W", "Wg")}
+        at = 0
+        for o, (c, t) in enumerate(zip(cells, theta)):
+            gx[..., at : at + c + 1, at : at + c + 1] = torch.cos(t)
+            gy[..., at : at + c + 1, at : at + c + 1] = torch.sin(t)
+            W, Wg = _axis_weights(size, c)
+            ws["W"].append(W * self.gain**o)
+            ws["Wg"].append(Wg)
+            at += c + 1
+        W_gain = torch.cat(ws["W"], dim=1)  # (S, N), octave gains folded in
+        Wg = torch.cat(ws["Wg"], dim=1)
+        Wg_gain = torch.cat([w * self.gain**o for o, w in enumerate(ws["Wg"])], dim=1)
+        W = torch.cat([w / self.gain**o for o, w in enumerate(ws["W"])], dim=1)
+        total = (W_gain @ gx @ Wg.T + Wg_gain @ gy @ W.T) * math.sqrt(2)
         return {"values": _stretch(total, self.generator, self.min_span)}
 
     def draw(self, params, x):

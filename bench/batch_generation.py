@@ -1,0 +1,90 @@
+"""Online batch generation vs a training step, per background noise (issue 3's speed budget).
+
+Times ``TripletBatches.make_batch`` (sampling, in-plane roll, background fill, normalisation) for
+a ``batch``-triplet batch against one optimiser step of the network on that batch (forward,
+loss, backward, Adam) under the CPU trainer's bf16 autocast. Rendered sets are random arrays of
+the real sizes: only tensor work is timed here, not rendering.
+
+``python -m bench.batch_generation [--batch 300] [--repeats 20]``
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from tripose.augment.background import FractalNoise, NoBackground, Shapes, WhiteNoise
+from tripose.augment.inplane import InplaneJitter
+from tripose.data.datamodule import TripletBatches
+from tripose.data.patches import InputFormat
+from tripose.data.sets import SampleSet
+from tripose.data.triplets import TripletSampler
+from tripose.losses.triplet import TripletPairLoss
+from tripose.models.descriptor import DescriptorNet
+
+
+def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.zeros(n, 1, size, size, dtype=torch.bool)
+    mask[..., size // 4 : 3 * size // 4, size // 4 : 3 * size // 4] = True
+    q = torch.randn(n, 4, generator=g)
+    return SampleSet(
+        rgb=torch.randint(0, 256, (n, 3, size, size), generator=g, dtype=torch.uint8),
+        depth=torch.where(mask, torch.rand(n, 1, size, size, generator=g) * 0.5 + 0.25, 1.0).half(),
+        mask=mask, obj=torch.arange(n) % objects, q=q / q.norm(dim=1, keepdim=True),
+    )
+
+
+def timed(fn, repeats: int) -> float:
+    fn()  # warm-up
+    t = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - t) / repeats
+
+
+def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth")) -> list[dict]:
+    torch.manual_seed(0)
+    db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
+    sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
+    fmt = InputFormat(channels, "fixed", 0.4)
+    net = DescriptorNet(sum({"rgb": 3, "depth": 1, "normals": 3}[c] for c in channels), 32, 64)
+    loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1)
+    x = probe.make_batch()
+
+    def step() -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            f = net(x["x"]).float()
+        fa, fp, fk = f.chunk(3)
+        out = loss(fa, fp, fk, x["q_anchor"], x["q_pusher"], x["obj_anchor"], x["obj_pusher"])
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+
+    t_step = timed(step, repeats)
+    rows = []
+    for name, noise in [("none", NoBackground()), ("white", WhiteNoise()), ("fractal", FractalNoise()), ("shapes", Shapes())]:
+        ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
+        t_batch = timed(ds.make_batch, repeats)
+        rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})
+    return rows
+
+
+def report(rows: list[dict], batch: int, channels) -> str:
+    lines = [f"Batch generation, {batch} triplets, channels {list(channels)}, in-plane roll +-7.5 deg (torch {torch.__version__}, {torch.get_num_threads()} threads)",
+             "", "| noise | make_batch (ms) | training step (ms) | batch / step |", "|---|---|---|---|"]
+    lines += [f"| {r['noise']} | {r['batch_ms']:.1f} | {r['step_ms']:.1f} | {100 * r['ratio']:.1f}% |" for r in rows]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--batch", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--channels", default="rgb,depth")
+    a = ap.parse_args()
+    ch = tuple(a.channels.split(","))
+    print(report(main(a.batch, a.repeats, ch), a.batch, ch))
