@@ -37,6 +37,10 @@ def test_in_channels_follow_patch_channels():
     cfg = compose(["patch.channels=[depth]"])
     assert cfg.model.in_channels == 1
     assert instantiate(cfg.model).in_channels == 1
+    assert compose(["patch.channels=[rgb,depth,normals]"]).model.in_channels == 7
+    assert compose(["patch.channels=[depth,normals]"]).model.in_channels == 4
+    with pytest.raises(Exception, match="patch.channels: unknown channel 'normal'"):
+        compose(["patch.channels=[rgb,normal]"])  # fails while composing, naming the key
 
 
 @pytest.mark.parametrize(
@@ -48,6 +52,8 @@ def test_in_channels_follow_patch_channels():
         ("data.num_objects=0", "data.num_objects"),
         ("views.distance=0.1", "views.distance"),
         ("loss.margin_scale=0", "loss.margin_scale"),
+        ("patch.rgb_norm=imagenet", "patch.rgb_norm"),
+        ("augment.inplane_deg=-5", "augment.inplane_deg"),
     ],
 )
 def test_bad_values_name_their_key(override, key):
