@@ -181,25 +181,32 @@ class FractalNoise(BackgroundNoise):
         n = sum(c + 1 for c in cells)
         gx = torch.zeros((batch, 4, n, n))
         gy = torch.zeros((batch, 4, n, n))
-        ws = {k: [] for k in ("W", "Wg")}
+        Ws, Wgs, gains = [], [], []
         at = 0
         for o, (c, t) in enumerate(zip(cells, theta)):
             gx[..., at : at + c + 1, at : at + c + 1] = torch.cos(t)
             gy[..., at : at + c + 1, at : at + c + 1] = torch.sin(t)
             W, Wg = _axis_weights(size, c)
-            ws["W"].append(W * self.gain**o)
-            ws["Wg"].append(Wg)
+            Ws.append(W)
+            Wgs.append(Wg)
+            gains.append(torch.full((c + 1,), self.gain**o))
             at += c + 1
-        W_gain = torch.cat(ws["W"], dim=1)  # (S, N), octave gains folded in
-        Wg = torch.cat(ws["Wg"], dim=1)
-        Wg_gain = torch.cat([w * self.gain**o for o, w in enumerate(ws["Wg"])], dim=1)
-        W = torch.cat([w / self.gain**o for o, w in enumerate(ws["W"])], dim=1)
-        total = (W_gain @ gx @ Wg.T + Wg_gain @ gy @ W.T) * math.sqrt(2)
+        W, Wg, gain = torch.cat(Ws, dim=1), torch.cat(Wgs, dim=1), torch.cat(gains)  # (S, N), (S, N), (N,)
+        # Each octave's gain scales its lattice columns in the left-hand weights only, so it applies once.
+        total = ((W * gain) @ gx @ Wg.T + (Wg * gain) @ gy @ W.T) * math.sqrt(2)
         return {"values": _stretch(total, self.generator, self.min_span)}
 
     def draw(self, params, x):
         v = params["values"]
         return v[:, :3], v[:, 3:]
+
+
+def _object_depth(x: torch.Tensor) -> torch.Tensor:
+    """Mean normalised depth of each packed patch's object pixels; 0.5 where there are none. (B,)"""
+    _, depth, mask = unpack(x)
+    m = mask.float()
+    n = m.sum(dim=(1, 2, 3))
+    return torch.where(n > 0, (depth * m).sum(dim=(1, 2, 3)) / n.clamp(min=1), torch.full_like(n, 0.5))
 
 
 class Shapes(BackgroundNoise):
@@ -283,10 +290,7 @@ class Shapes(BackgroundNoise):
 
     def draw(self, params, x):
         size = x.shape[-1]
-        rgb, depth, mask = unpack(x)
-        m = mask.float()
-        obj_depth = (depth * m).sum(dim=(1, 2, 3)) / m.sum(dim=(1, 2, 3)).clamp(min=1)
-        obj_depth = torch.where(m.sum(dim=(1, 2, 3)) > 0, obj_depth, torch.full_like(obj_depth, 0.5))
+        obj_depth = _object_depth(x)
         spread = self.depth_spread
         behind = lambda u: obj_depth[:, None] - spread / 2 + 1.5 * spread * u  # noqa: E731
         base = params["base"]
@@ -300,7 +304,7 @@ class Shapes(BackgroundNoise):
         if self.p_foreground == 0 or self.foreground == 0:
             return out
         rgb, depth, mask = unpack(out)
-        obj_depth = (input[:, 3:4] * input[:, 4:5]).sum(dim=(1, 2, 3)) / input[:, 4:5].sum(dim=(1, 2, 3)).clamp(min=1)
+        obj_depth = _object_depth(input)
         spread = self.depth_spread
         in_front = lambda u: (obj_depth[:, None] - spread * (0.5 + 0.5 * u)).clamp(min=0)  # noqa: E731
         rgb, depth = self._paint(rgb, depth, params, "front", input.shape[-1], in_front, only=params["front_on"])
