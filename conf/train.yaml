@@ -1,7 +1,6 @@
 # tripose training: `python -m tripose.train [+experiment=NAME] [key=value ...]`
 defaults:
   - _self_
-  - data: toy
   - views: default
   - patch: default
   - noise: fractal
@@ -15,6 +14,8 @@ defaults:
   - logger: tensorboard
   - paths: default
   - hydra: default
+  # Last: a data config may set other groups' keys (data=linemod sets patch, views, augment, trainer).
+  - data: toy
 
 task_name: train
 seed: 0

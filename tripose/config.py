@@ -52,11 +52,17 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"loss.margin must be > 0, got {cfg.loss.margin}")
     if not cfg.loss.margin_scale > 0:
         raise ConfigError(f"loss.margin_scale must be > 0, got {cfg.loss.margin_scale}")
-    if cfg.data.num_objects < 1:
+    if "num_objects" in cfg.data and cfg.data.num_objects < 1:
         raise ConfigError(f"data.num_objects must be >= 1, got {cfg.data.num_objects}")
     for key in ("batch_size", "steps_per_epoch", "val_per_object", "test_per_object"):
         if cfg.data[key] < 1:
             raise ConfigError(f"data.{key} must be >= 1, got {cfg.data[key]}")
+    frac = cfg.data.get("real_train_fraction", 0.5)
+    if not 0 <= frac <= 1:
+        raise ConfigError(f"data.real_train_fraction must be in [0, 1], got {frac}")
+    p_real = cfg.data.get("p_real")
+    if p_real is not None and not 0 <= p_real <= 1:
+        raise ConfigError(f"data.p_real must be in [0, 1] or null, got {p_real}")
     if not 0 <= cfg.data.p_same_object <= 1:
         raise ConfigError(f"data.p_same_object must be in [0, 1], got {cfg.data.p_same_object}")
     v = cfg.views

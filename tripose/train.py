@@ -33,6 +33,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         fmt=InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube),
         background=instantiate(cfg.noise),
         inplane=InplaneJitter(cfg.augment.inplane_deg),
+        color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
         batch_size=d.batch_size,
         steps_per_epoch=d.steps_per_epoch,
         p_same_object=d.p_same_object,
@@ -40,6 +41,8 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         p_near=d.p_near,
         cache_dir=cfg.paths.cache_dir,
         seed=cfg.seed,
+        real_train_fraction=d.get("real_train_fraction", 0.5),
+        p_real=d.get("p_real"),
     )
 
 

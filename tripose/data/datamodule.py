@@ -13,9 +13,10 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from tripose.augment.background import BackgroundNoise
 from tripose.augment.inplane import InplaneJitter, rotate_patches
+from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
-from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_sets, summary
+from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_real, build_sets, split_real, summary
 from tripose.data.triplets import TripletSampler
 
 
@@ -24,10 +25,11 @@ class TripletBatches(IterableDataset):
 
     def __init__(
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
-        batch: int, steps: int, inplane: InplaneJitter | None = None,
+        batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
         self.background, self.fmt, self.batch, self.steps, self.inplane = background, fmt, batch, steps, inplane
+        self.color = color
         # Templates never change, so their normals are computed once; anchors' depend on the fill.
         self.db_normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
 
@@ -53,6 +55,8 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
+        if self.color is not None:  # after the fill: a photo's exposure covers its background too
+            rgb_a = self.color(rgb_a)
         x = [self.fmt(rgb_a, depth_a)]
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
         for role, idx in (("puller", p), ("pusher", k)):
@@ -94,6 +98,7 @@ class TriposeDataModule(L.LightningDataModule):
         views, patch, val, test: set specifications.
         fmt: how patches become network input (channels, colour normalisation, cube).
         inplane: random in-plane rolls of the anchors (``augment.inplane_deg``), or None.
+        color: photometric jitter of the anchors (``augment.color``), or None.
         background: training background noise (``noise``, :mod:`tripose.augment.background`).
         batch_size: triplets per step.
         steps_per_epoch: online batches per epoch.
@@ -102,6 +107,9 @@ class TriposeDataModule(L.LightningDataModule):
         cache_dir: where prepared sets are cached.
         seed: triplet seed (the noise has its own, ``noise.seed``).
         eval_batch_size: patches per eval batch.
+        real_train_fraction: for sources with real frames (BOP), the fraction of real samples
+            (those nearest to a template) that joins S_train; the rest is the test set.
+        p_real: probability that an anchor is a real sample (None: uniform over S_train).
     """
 
     def __init__(
@@ -114,6 +122,7 @@ class TriposeDataModule(L.LightningDataModule):
         fmt: InputFormat,
         background: BackgroundNoise | None,
         inplane: InplaneJitter | None = None,
+        color: Photometric | None = None,
         batch_size: int = 100,
         steps_per_epoch: int = 100,
         p_same_object: float = 0.5,
@@ -122,6 +131,8 @@ class TriposeDataModule(L.LightningDataModule):
         cache_dir: str = ".cache/tripose",
         seed: int = 0,
         eval_batch_size: int = 512,
+        real_train_fraction: float = 0.5,
+        p_real: float | None = None,
     ) -> None:
         super().__init__()
         if batch_size < 1:
@@ -129,11 +140,15 @@ class TriposeDataModule(L.LightningDataModule):
         if steps_per_epoch < 1:
             raise ValueError(f"data.steps_per_epoch must be >= 1, got {steps_per_epoch}")
         self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
-        self.fmt, self.background, self.inplane = fmt, background, inplane
+        self.fmt, self.background, self.inplane, self.color = fmt, background, inplane, color
+        if not 0.0 <= real_train_fraction <= 1.0:
+            raise ValueError(f"data.real_train_fraction must be in [0, 1], got {real_train_fraction}")
+        self.real_train_fraction, self.p_real = real_train_fraction, p_real
         self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
         self.near_k, self.p_near = near_k, p_near
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
+        self.real_test_info: dict | None = None
         self.cache_hits: dict[str, bool] = {}
         self._sampler: TripletSampler | None = None
 
@@ -144,17 +159,46 @@ class TriposeDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         if self.sets is not None:
             return
+        has_real = hasattr(self.objects, "real_samples")
+        # Real frames are the test set where a source has them: no rendered test set then.
+        names = ("db", "train", "val") if has_real else ("db", "train", "val", "test")
         self.sets, self.cache_hits = build_sets(
-            self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec, self.cache_dir
+            self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
+            self.cache_dir, names,
         )
+        if has_real:
+            self._add_real()
         print(summary(self.sets, self.names, self.cache_hits))
         db, tr = self.sets["db"], self.sets["train"]
-        self._sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed)
+        self._sampler = TripletSampler(
+            tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed, tr.real, self.p_real
+        )
+
+    def _add_real(self) -> None:
+        """Cuts the source's real GT crops and splits them between S_train and S_test."""
+        arrays, self.cache_hits["test"] = build_real(self.objects, self.patch, self.cache_dir)
+        if self.fmt.needs_depth and not arrays["has_depth"].all():
+            i = int((~arrays["has_depth"]).nonzero()[0][0])
+            n = int((~arrays["has_depth"]).sum())
+            where = self.objects.depth_path(int(arrays["scene"][i]), int(arrays["frame"][i]))
+            raise ValueError(
+                f"patch.channels={list(self.fmt.channels)} need depth, but {n} of {len(arrays['obj'])} real "
+                f"crops have none (first: {where} missing or zero around the object). Use patch.channels=[rgb] "
+                "for colour-only frames."
+            )
+        real = SampleSet.from_arrays(arrays, real=True)
+        db = self.sets["db"]
+        tr, te = split_real(real.obj, real.q, db.obj, db.q, self.real_train_fraction, self.seed)
+        if len(te) == 0:
+            raise ValueError(f"data.real_train_fraction={self.real_train_fraction} leaves no real sample for the test set")
+        self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr)])
+        self.sets["test"] = real.subset(te)
+        self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "visib")}
 
     def train_dataloader(self) -> DataLoader:
         ds = TripletBatches(
             self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
-            self.batch_size, self.steps_per_epoch, self.inplane,
+            self.batch_size, self.steps_per_epoch, self.inplane, self.color,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 

@@ -63,37 +63,58 @@ def cube_window(K: np.ndarray, center: np.ndarray, cube: float) -> tuple[float, 
     return u - hx, v - hy, u + hx, v + hy
 
 
-def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64) -> RawPatch:
+def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, rotate: np.ndarray | None = None) -> RawPatch:
     """Cuts the ``cube``-metre cube around ``center`` out of ``view`` as a ``size`` patch.
 
     The window is warped to an integer multiple of ``size`` with bilinear sampling, then
     area-averaged down, which anti-aliases large windows. Depth is averaged over valid
-    pixels only, so missing depth (0) never drags an edge towards the camera.
+    pixels only, so missing depth (0) never drags an edge towards the camera. Pixels outside
+    the image come out black, with missing depth and mask 0 (a centre near the border pads).
 
     Args:
         view: the image; depth in metres, 0 = missing.
         center: (3,) object centre, camera frame, metres.
         cube: cube side in metres.
         size: patch side in pixels.
+        rotate: optional (3, 3) virtual camera rotation applied first (the image is mapped by
+            the homography ``K rotate K^-1`` and depth re-measured along the new axis), e.g.
+            :func:`tripose.geometry.camera.ray_to_axis_rotation` to view an off-axis object
+            the way an on-axis template sees it.
     """
+    K = np.asarray(view.K, np.float64)
+    center = np.asarray(center, np.float64)
+    depth = view.depth.astype(np.float32)
+    H = np.eye(3)  # new-image pixel -> source pixel
+    if rotate is not None:
+        Rc = np.asarray(rotate, np.float64)
+        center = Rc @ center
+        Kinv = np.linalg.inv(K)
+        H = K @ Rc.T @ Kinv
+        # A source pixel's point z * K^-1 (u, v, 1) has depth z * (Rc K^-1 (u, v, 1))_z after the turn.
+        h, w = depth.shape
+        uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        r = Rc[2] @ Kinv
+        depth = (depth * (r[0] * uu + r[1] * vv + r[2])).astype(np.float32)
     if center[2] <= cube / 2:
         raise ValueError(f"object centre at z={center[2]:.3f} m is inside the near half of the cube")
-    u0, v0, u1, v1 = cube_window(view.K, center, cube)
+    u0, v0, u1, v1 = cube_window(K, center, cube)
     k = max(1, math.ceil(max(u1 - u0, v1 - v0) / size))
     big = size * k
     sx, sy = big / (u1 - u0), big / (v1 - v0)
     # Output pixel centre j sits at continuous input coordinate u0 + (j + 0.5) / s.
-    A = np.array([[sx, 0.0, -u0 * sx - 0.5], [0.0, sy, -v0 * sy - 0.5]])
-    flags = cv2.INTER_LINEAR
-    warp = lambda img: cv2.warpAffine(img, A, (big, big), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0)  # noqa: E731
-    rgb = warp(view.rgb.astype(np.float32) / 255.0)
-    depth = view.depth.astype(np.float32)
+    M = H @ np.array([[1 / sx, 0.0, u0 + 0.5 / sx], [0.0, 1 / sy, v0 + 0.5 / sy], [0.0, 0.0, 1.0]])
+
+    def warp(img: np.ndarray, flags: int) -> np.ndarray:
+        return cv2.warpPerspective(
+            img, M, (big, big), flags=flags | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )
+
+    rgb = warp(view.rgb.astype(np.float32) / 255.0, cv2.INTER_LINEAR)
     valid = (depth > 0).astype(np.float32)
     # Nearest for depth: bilinear across a depth edge invents surfaces that do not exist.
-    flags = cv2.INTER_NEAREST
-    d = warp(depth)
-    vd = warp(valid)
-    m = warp(view.mask.astype(np.float32))
+    d = warp(depth, cv2.INTER_NEAREST)
+    vd = warp(valid, cv2.INTER_NEAREST)
+    m = warp(view.mask.astype(np.float32), cv2.INTER_NEAREST)
     area = lambda img: cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA) if k > 1 else img  # noqa: E731
     rgb, m = area(rgb), area(m)
     dsum, vsum = area(d * vd), area(vd)
@@ -177,6 +198,11 @@ class InputFormat:
     @property
     def needs_normals(self) -> bool:
         return "normals" in self.channels
+
+    @property
+    def needs_depth(self) -> bool:
+        """Whether any channel is computed from depth."""
+        return "depth" in self.channels or self.needs_normals
 
     def __call__(self, rgb: torch.Tensor, depth: torch.Tensor, normals: torch.Tensor | None = None) -> torch.Tensor:
         """Stacks the input planes.

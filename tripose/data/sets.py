@@ -18,7 +18,7 @@ from tripose.augment.background import SmoothColour
 from tripose.data.cache import load_or_build
 from tripose.data.patches import extract
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
-from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
 from tripose.geometry.sampling import hemisphere_viewpoints, inplane_angles, random_hemisphere_viewpoints
 
 
@@ -72,6 +72,8 @@ class SampleSet:
         mask: (N, 1, S, S) bool object pixels.
         obj: (N,) int64 object index (0-based, into the object list).
         q: (N, 4) float32 object-to-camera rotation, quaternion (w, x, y, z).
+        real: (N,) bool, captured (not rendered) samples; their mask marks the pixels inside
+            the photo, so background fills only touch padding and uncovered corners.
     """
 
     rgb: torch.Tensor
@@ -79,13 +81,28 @@ class SampleSet:
     mask: torch.Tensor
     obj: torch.Tensor
     q: torch.Tensor
+    real: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.real is None:
+            self.real = torch.zeros(len(self.obj), dtype=torch.bool)
 
     def __len__(self) -> int:
         return len(self.obj)
 
     @classmethod
-    def from_arrays(cls, a: dict[str, np.ndarray]) -> SampleSet:
-        return cls(**{k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")})
+    def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
+        t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
+        return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool))
+
+    def subset(self, idx: torch.Tensor) -> SampleSet:
+        """The samples at ``idx`` (a (K,) index or (N,) bool tensor)."""
+        return SampleSet(self.rgb[idx], self.depth[idx], self.mask[idx], self.obj[idx], self.q[idx], self.real[idx])
+
+    @staticmethod
+    def cat(sets: Sequence[SampleSet]) -> SampleSet:
+        """The sets one after the other."""
+        return SampleSet(*(torch.cat([getattr(s, f) for s in sets]) for f in ("rgb", "depth", "mask", "obj", "q", "real")))
 
     def counts(self, num_objects: int) -> list[int]:
         """Samples per object index."""
@@ -165,6 +182,7 @@ def build_sets(
     val: EvalSpec,
     test: EvalSpec,
     cache_dir: str,
+    names: Sequence[str] = ("db", "train", "val", "test"),
 ) -> tuple[dict[str, SampleSet], dict[str, bool]]:
     """Prepares (or loads from the cache) the db, train, val and test sets.
 
@@ -173,6 +191,7 @@ def build_sets(
         objects_key: what identifies the objects in the cache key (source, count, seed...).
         views, patch, val, test: the set specifications.
         cache_dir: cache folder.
+        names: the sets to prepare (e.g. no rendered ``test`` when real frames are the test).
 
     Returns:
         ({name: set}, {name: served from cache}).
@@ -210,7 +229,7 @@ def build_sets(
     }
     sets, hits = {}, {}
     try:
-        for name, (extra, poses, bg_seed) in plans.items():
+        for name, (extra, poses, bg_seed) in ((k, plans[k]) for k in names):
             spec = {**base, "set": name, "views": {**asdict(views), **extra}}
 
             def build(poses=poses, bg_seed=bg_seed, name=name):
@@ -226,11 +245,64 @@ def build_sets(
     return sets, hits
 
 
+#: Bump when the way real crops are cut changes.
+REAL_VERSION = 1
+
+
+def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.ndarray], bool]:
+    """Real GT crops of an object source with ``real_samples`` (e.g. BOP), cached.
+
+    Returns:
+        (arrays of :meth:`tripose.data.bop.BopObjects.real_samples`, served from cache).
+    """
+    spec = {"objects": objects.key(), "patch": {"size": patch.size, "cube": patch.cube},
+            "filters": {"min_visib": getattr(objects, "min_visib", 0.0)}, "set": "real", "real_version": REAL_VERSION}
+    return load_or_build(cache_dir, "real", spec, lambda: objects.real_samples(patch.cube, patch.size))
+
+
+def split_real(
+    obj: torch.Tensor, q: torch.Tensor, db_obj: torch.Tensor, db_q: torch.Tensor, fraction: float, seed: int = 0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The paper's split of real samples: per object, the ``fraction`` nearest in pose to a
+    template join S_train, the rest is S_test.
+
+    Ties (equal distances) are broken by a seeded random order.
+
+    Args:
+        obj: (N,) object indices; q: (N, 4) poses of the real samples.
+        db_obj: (M,) and db_q: (M, 4) the templates.
+        fraction: in [0, 1]; 0 makes every real sample a test sample.
+
+    Returns:
+        (train indices, test indices), both sorted.
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"data.real_train_fraction must be in [0, 1], got {fraction}")
+    from tripose.data.triplets import nearest_templates
+
+    near = nearest_templates(obj, q, db_obj, db_q, k=1)[:, 0]
+    dist = quaternion_angle(q, db_q[near]).double()
+    jitter = torch.rand(len(obj), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    train = []
+    for o in obj.unique().tolist():
+        idx = (obj == o).nonzero().squeeze(1)
+        # Sort by distance, ties by the seeded random key (distances are ~1e-3 rad apart at least).
+        order = np.lexsort((jitter[idx].numpy(), dist[idx].numpy()))
+        train.append(idx[torch.from_numpy(order[: int(round(fraction * len(idx)))])])
+    tr = torch.cat(train).sort().values if train else torch.empty(0, dtype=torch.long)
+    keep = torch.ones(len(obj), dtype=torch.bool)
+    keep[tr] = False
+    return tr, keep.nonzero().squeeze(1)
+
+
 def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bool] | None = None) -> str:
     """A table of samples per set and per object."""
     head = f"{'set':<6} {'total':>6}  " + " ".join(f"{n[:10]:>10}" for n in names)
     rows = [head]
     for k, s in sets.items():
-        src = "" if hits is None else ("  (cache)" if hits.get(k) else "  (rendered)")
+        src = "" if hits is None else ("  (cache)" if hits.get(k) else "  (built)")
+        n_real = int(s.real.sum())
+        if n_real:
+            src += f"  {n_real} real"
         rows.append(f"{k:<6} {len(s):>6}  " + " ".join(f"{c:>10}" for c in s.counts(len(names))) + src)
     return "\n".join(rows)

@@ -68,6 +68,10 @@ class TripletSampler:
         near_k: size of the near-pose pusher pool (0: uniform same-object pushers only).
         p_near: fraction of same-object pushers drawn from that pool.
         seed: generator seed.
+        real: optional (N,) bool, which training samples are real photos.
+        p_real: with ``real``, the probability that an anchor is a real sample (None: anchors
+            uniform over all of S_train, where a few hundred photos among thousands of renders
+            would hardly ever be drawn).
     """
 
     def __init__(
@@ -80,6 +84,8 @@ class TripletSampler:
         near_k: int = 0,
         p_near: float = 0.5,
         seed: int = 0,
+        real: torch.Tensor | None = None,
+        p_real: float | None = None,
     ) -> None:
         if not 0.0 <= p_same_object <= 1.0:
             raise ValueError(f"data.p_same_object must be in [0, 1], got {p_same_object}")
@@ -92,6 +98,12 @@ class TripletSampler:
         self.p_near = p_near
         self.p_same = p_same_object if len(db_obj.unique()) > 1 else 1.0
         self.generator = torch.Generator().manual_seed(seed)
+        if p_real is not None and not 0.0 <= p_real <= 1.0:
+            raise ValueError(f"data.p_real must be in [0, 1] or null, got {p_real}")
+        self.p_real = p_real
+        self._real_idx = self._synth_idx = None
+        if p_real is not None and real is not None and real.any() and (~real).any():
+            self._real_idx, self._synth_idx = real.nonzero().squeeze(1), (~real).nonzero().squeeze(1)
         # Templates grouped by object, for drawing pushers with plain tensor ops.
         self._order = torch.argsort(db_obj, stable=True)
         self._counts = torch.bincount(db_obj)
@@ -103,6 +115,15 @@ class TripletSampler:
         ang = torch.where(self.db_obj[None, :] == obj[:, None], ang, torch.inf)
         return ang.argmin(dim=1)
 
+    def _anchors(self, batch: int) -> torch.Tensor:
+        g = self.generator
+        if self._real_idx is None:
+            return torch.randint(len(self.train_obj), (batch,), generator=g)
+        use_real = torch.rand(batch, generator=g) < self.p_real
+        r = self._real_idx[torch.randint(len(self._real_idx), (batch,), generator=g)]
+        s = self._synth_idx[torch.randint(len(self._synth_idx), (batch,), generator=g)]
+        return torch.where(use_real, r, s)
+
     def sample(self, batch: int, angle: torch.Tensor | None = None) -> Triplets:
         """Draws a batch of triplets.
 
@@ -112,7 +133,7 @@ class TripletSampler:
                 the templates nearest to the rolled poses.
         """
         g = self.generator
-        anchor = torch.randint(len(self.train_obj), (batch,), generator=g)
+        anchor = self._anchors(batch)
         obj = self.train_obj[anchor]
         if angle is None:
             angle = torch.zeros(batch)

@@ -73,3 +73,28 @@ def project(K: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Projects camera-frame points to pixels. points (N, 3) -> (N, 2)."""
     p = np.asarray(points, np.float64) @ K.T
     return p[:, :2] / p[:, 2:3]
+
+
+def ray_to_axis_rotation(center: np.ndarray) -> np.ndarray:
+    """The smallest camera rotation that puts ``center`` on the optical axis; (3, 3).
+
+    An off-axis object is seen along the ray through its centre, so its crop looks like an
+    on-axis template of the pose ``Rc @ R``, not ``R``. Rotating a camera about its own centre
+    maps its image by the homography ``K Rc K^-1``, which makes the correction exact.
+
+    Args:
+        center: (3,) point in the camera frame (z > 0).
+
+    Returns:
+        Rc with ``Rc @ center = (0, 0, |center|)``.
+    """
+    r = np.asarray(center, np.float64) / np.linalg.norm(center)
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(r, z)
+    s, c = np.linalg.norm(axis), float(np.dot(r, z))
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    # Rodrigues with sin = s, cos = c.
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)

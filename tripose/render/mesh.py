@@ -37,5 +37,6 @@ def load_mesh(path: str | Path, scale: float = 1.0, color: tuple[int, int, int] 
             warnings.warn(f"mesh {path}: texture missing, using a plain colour", stacklevel=2)
             mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
     elif not visual.defined:
+        warnings.warn(f"mesh {path}: no colours or texture, using a plain colour {tuple(color)}", stacklevel=2)
         mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
     return mesh

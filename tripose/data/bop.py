@@ -1,0 +1,294 @@
+"""BOP datasets (LineMOD, LM-O, YCB-V, ...): object models and real, posed frames.
+
+Layout read (https://github.com/thodan/bop_toolkit/blob/master/docs/bop_datasets_format.md)::
+
+    <root>/models/models_info.json, obj_NNNNNN.ply        (millimetres)
+    <root>/<split>/<scene>/rgb/NNNNNN.png|jpg
+    <root>/<split>/<scene>/depth/NNNNNN.png               (optional; value * depth_scale = mm)
+    <root>/<split>/<scene>/scene_gt.json, scene_camera.json, scene_gt_info.json
+
+Real patches are cut around each ground-truth instance: the object's box centre is projected,
+the cube's side in pixels follows from its depth, and the image is first turned by the virtual
+camera rotation that puts the centre on the optical axis, so that a real crop and an on-axis
+template of the same pose look alike (DESIGN.md, known traps). The stored pose is that of the
+turned camera.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+import trimesh
+from tqdm.auto import tqdm
+
+from tripose.data.patches import extract
+from tripose.geometry.camera import ray_to_axis_rotation
+from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.render.mesh import load_mesh
+from tripose.render.renderer import View
+
+MM = 0.001
+
+
+def read_json(path: Path, what: str) -> object:
+    """Reads a JSON file; errors name the file and what it should hold."""
+    if not path.is_file():
+        raise FileNotFoundError(f"BOP {what} not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"BOP {what} {path} is not valid JSON: {e}") from e
+
+
+def _fingerprint(paths: Sequence[Path]) -> list[list]:
+    """(name, size, mtime) of files, so a cache notices when the dataset changes on disk."""
+    return [[p.name, p.stat().st_size, int(p.stat().st_mtime)] for p in paths if p.exists()]
+
+
+class BopObjects:
+    """Object source for ``data=linemod`` (any BOP dataset): models and real GT crops.
+
+    Args:
+        root: dataset root (holds ``models/`` and the split folder).
+        obj_ids: object ids to use (default: every object that appears in the scenes' GT).
+        scenes: scene ids (default: every folder of the split).
+        split: split folder, e.g. ``test``.
+        min_visib: keep GT instances with ``visib_fract >= min_visib`` (scene_gt_info.json).
+        names: optional {obj_id: name}; default ``obj_<id>``.
+        models: models folder name.
+    """
+
+    def __init__(
+        self,
+        root: str | Path | None,
+        obj_ids: Sequence[int] | None = None,
+        scenes: Sequence[int] | None = None,
+        split: str = "test",
+        min_visib: float = 0.0,
+        names: Mapping[int, str] | None = None,
+        models: str = "models",
+    ) -> None:
+        if root is None or str(root) == "":
+            raise ValueError("data.root is not set: give the BOP dataset root, e.g. data.root=../shared/data/lmo")
+        self.root = Path(root).expanduser().resolve()
+        if not self.root.is_dir():
+            raise FileNotFoundError(f"data.root: BOP dataset root not found: {self.root}")
+        self.models_dir = self.root / models
+        if not self.models_dir.is_dir():
+            raise FileNotFoundError(f"data.root: no models folder in the BOP root: {self.models_dir}")
+        info = read_json(self.models_dir / "models_info.json", "models info")
+        if not isinstance(info, dict) or not info:
+            raise ValueError(f"BOP models info {self.models_dir / 'models_info.json'} lists no objects")
+        self.models_info = {int(k): v for k, v in info.items()}
+        if not 0.0 <= min_visib <= 1.0:
+            raise ValueError(f"data.min_visib must be in [0, 1], got {min_visib}")
+        self.split, self.min_visib = split, float(min_visib)
+        split_dir = self.root / split
+        if not split_dir.is_dir():
+            raise FileNotFoundError(f"data.split: split folder not found: {split_dir}")
+        if scenes is None:
+            scenes = sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
+            if not scenes:
+                raise FileNotFoundError(f"data.scenes: no scene folders (NNNNNN) in {split_dir}")
+        self.scenes = [int(s) for s in scenes]
+        self._gt = {s: self._read_scene(s) for s in self.scenes}
+        seen = sorted({int(g["obj_id"]) for gt, _, _ in self._gt.values() for inst in gt.values() for g in inst})
+        self.obj_ids = [int(o) for o in obj_ids] if obj_ids is not None else seen
+        if not self.obj_ids:
+            raise ValueError(f"no ground-truth instances in {split_dir} (every scene_gt.json is empty)")
+        for o in self.obj_ids:
+            if o not in self.models_info:
+                raise ValueError(f"data.obj_ids: object {o} is not in {self.models_dir / 'models_info.json'}")
+        names = {int(k): str(v) for k, v in (names or {}).items()}
+        self._names = [names.get(o, f"obj_{o:02d}") for o in self.obj_ids]
+
+    # --- reading ----------------------------------------------------------------------------
+    def scene_dir(self, scene: int) -> Path:
+        return self.root / self.split / f"{scene:06d}"
+
+    def _read_scene(self, scene: int) -> tuple[dict, dict, dict]:
+        d = self.scene_dir(scene)
+        if not d.is_dir():
+            raise FileNotFoundError(f"data.scenes: scene {scene} not found: {d}")
+        gt = read_json(d / "scene_gt.json", "scene GT")
+        cam = read_json(d / "scene_camera.json", "scene camera")
+        info_path = d / "scene_gt_info.json"
+        if info_path.is_file():
+            info = read_json(info_path, "scene GT info")
+        elif self.min_visib > 0:
+            raise FileNotFoundError(f"data.min_visib={self.min_visib} needs visibilities, but {info_path} is missing")
+        else:
+            info = {}
+        if not isinstance(gt, dict) or not gt:
+            raise ValueError(f"BOP scene GT {d / 'scene_gt.json'} is empty: no posed frames")
+        return gt, cam, info
+
+    def _image_path(self, scene: int, frame: int, kind: str) -> Path | None:
+        folder = self.scene_dir(scene) / kind
+        for ext in (".png", ".jpg", ".tif"):
+            p = folder / f"{frame:06d}{ext}"
+            if p.is_file():
+                return p
+        return None
+
+    def depth_path(self, scene: int, frame: int) -> Path:
+        """Where a frame's depth would be (it may not exist)."""
+        return self._image_path(scene, frame, "depth") or self.scene_dir(scene) / "depth" / f"{frame:06d}.png"
+
+    # --- the object-source interface ----------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return list(self._names)
+
+    def model_path(self, obj_id: int) -> Path:
+        return self.models_dir / f"obj_{obj_id:06d}.ply"
+
+    def key(self) -> dict:
+        """What identifies these objects (and their real frames) in cache keys."""
+        files = [self.models_dir / "models_info.json"] + [self.model_path(o) for o in self.obj_ids]
+        files += [self.scene_dir(s) / n for s in self.scenes for n in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json")]
+        return {
+            "source": "bop", "root": str(self.root), "obj_ids": self.obj_ids, "scenes": self.scenes,
+            "split": self.split, "files": _fingerprint(files), "adapter": 1,
+        }
+
+    def centre(self, obj_id: int) -> np.ndarray:
+        """The model's 3D box centre in the model frame, metres (the crop cube's centre)."""
+        i = self.models_info[obj_id]
+        try:
+            lo = np.array([i["min_x"], i["min_y"], i["min_z"]], np.float64)
+            size = np.array([i["size_x"], i["size_y"], i["size_z"]], np.float64)
+        except KeyError as e:
+            raise ValueError(f"{self.models_dir / 'models_info.json'}: object {obj_id} lacks {e}") from None
+        return (lo + size / 2) * MM
+
+    def meshes(self) -> list[trimesh.Trimesh]:
+        """The models in metres, shifted so that their box centre is the origin."""
+        out = []
+        for o in self.obj_ids:
+            path = self.model_path(o)
+            mesh = load_mesh(path, scale=MM)
+            diameter = self.models_info[o].get("diameter")
+            if diameter:
+                extent = float(np.linalg.norm(mesh.extents))
+                ratio = extent / (diameter * MM)
+                if not 0.5 < ratio < 2.0:
+                    warnings.warn(
+                        f"mesh {path}: size {extent:.3f} m disagrees with models_info diameter "
+                        f"{diameter * MM:.3f} m (x{ratio:.3g}): wrong units?", stacklevel=2,
+                    )
+            mesh.apply_translation(-self.centre(o))
+            out.append(mesh)
+        return out
+
+    def symmetries(self) -> list[np.ndarray]:
+        """Per object, the discrete symmetry rotations of models_info (identity included); (n_o, 3, 3)."""
+        out = []
+        for o in self.obj_ids:
+            Rs = [np.eye(3)]
+            for s in self.models_info[o].get("symmetries_discrete", []):
+                Rs.append(np.asarray(s, np.float64).reshape(4, 4)[:3, :3])
+            out.append(np.stack(Rs))
+        return out
+
+    def instances(self) -> list[tuple[int, int, int, np.ndarray, np.ndarray, float]]:
+        """GT instances kept by the filters: (scene, frame, object index, R (3,3), t (3,) m, visib)."""
+        index = {o: i for i, o in enumerate(self.obj_ids)}
+        out = []
+        for s in self.scenes:
+            gt, _, info = self._gt[s]
+            for f in sorted(gt, key=int):
+                for k, g in enumerate(gt[f]):
+                    o = int(g["obj_id"])
+                    if o not in index:
+                        continue
+                    vis = info.get(f, [{}] * (k + 1))[k].get("visib_fract", 1.0) if info else 1.0
+                    if vis < self.min_visib:
+                        continue
+                    R = np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
+                    t = np.asarray(g["cam_t_m2c"], np.float64) * MM
+                    out.append((s, int(f), index[o], R, t, float(vis)))
+        if not out:
+            raise ValueError(
+                f"no GT instance of objects {self.obj_ids} in {self.root / self.split} scenes {self.scenes} "
+                f"has visib_fract >= data.min_visib={self.min_visib}"
+            )
+        return out
+
+    def _camera(self, scene: int, frame: int) -> tuple[np.ndarray, float]:
+        _, cam, _ = self._gt[scene]
+        c = cam.get(str(frame))
+        if c is None or "cam_K" not in c:
+            raise ValueError(f"{self.scene_dir(scene) / 'scene_camera.json'}: no cam_K for frame {frame}")
+        return np.asarray(c["cam_K"], np.float64).reshape(3, 3), float(c.get("depth_scale", 1.0))
+
+    def read_frame(self, scene: int, frame: int) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, Path]:
+        """(rgb (H,W,3) uint8, depth (H,W) metres or None, K, rgb path) of one frame."""
+        path = self._image_path(scene, frame, "rgb")
+        if path is None:
+            raise FileNotFoundError(f"colour image of frame {frame} not found in {self.scene_dir(scene) / 'rgb'}")
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f"could not read colour image {path}")
+        K, scale = self._camera(scene, frame)
+        h, w = bgr.shape[:2]
+        if not (0 < K[0, 2] < w and 0 < K[1, 2] < h):
+            raise ValueError(f"cam_K of frame {frame} ({self.scene_dir(scene) / 'scene_camera.json'}) puts the "
+                             f"principal point at ({K[0, 2]:.1f}, {K[1, 2]:.1f}), outside the {w}x{h} image {path}")
+        dpath = self._image_path(scene, frame, "depth")
+        depth = None
+        if dpath is not None:
+            raw = cv2.imread(str(dpath), cv2.IMREAD_ANYDEPTH)
+            if raw is None:
+                raise ValueError(f"could not read depth image {dpath}")
+            if raw.shape != (h, w):
+                raise ValueError(f"depth image {dpath} is {raw.shape[1]}x{raw.shape[0]}, colour {path} is {w}x{h}")
+            depth = raw.astype(np.float32) * np.float32(scale * MM)
+            depth[~np.isfinite(depth) | (depth < 0)] = 0.0
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, path
+
+    def real_samples(self, cube: float, size: int) -> dict[str, np.ndarray]:
+        """Cuts every kept GT instance into a patch (see the module docstring).
+
+        Returns:
+            Arrays as in :class:`tripose.data.sets.SampleSet` (mask = inside the image), plus
+            ``scene``, ``frame`` (N,) int64, ``visib`` (N,) float32 and ``has_depth`` (N,) bool
+            (the crop has measured depth on the object's centre region).
+        """
+        by_frame: dict[tuple[int, int], list] = {}
+        for s, f, o, R, t, vis in self.instances():
+            by_frame.setdefault((s, f), []).append((o, R, t, vis))
+        cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "obj", "q", "scene", "frame", "visib", "has_depth")}
+        for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
+            rgb, depth, K, path = self.read_frame(s, f)
+            h, w = rgb.shape[:2]
+            view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
+                        mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
+            for o, R, t, vis in insts:
+                c = R @ self.centre(self.obj_ids[o]) + t
+                if c[2] <= cube / 2:
+                    raise ValueError(f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}: object {self.obj_ids[o]} centre "
+                                     f"at z={c[2]:.3f} m is behind the camera or inside the crop cube ({cube} m)")
+                Rc = ray_to_axis_rotation(c)
+                p = extract(view, c, cube, size, rotate=Rc)
+                centre_px = p.depth[0, size // 4: 3 * size // 4, size // 4: 3 * size // 4]
+                cols["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
+                cols["depth"].append(p.depth.astype(np.float16))
+                cols["mask"].append(p.mask)
+                cols["obj"].append(o)
+                cols["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
+                cols["scene"].append(s)
+                cols["frame"].append(f)
+                cols["visib"].append(vis)
+                cols["has_depth"].append(depth is not None and bool((centre_px < 1.0).any()))
+        out = {k: np.stack(v) for k, v in cols.items() if k in ("rgb", "depth", "mask", "q")}
+        out["obj"] = np.asarray(cols["obj"], np.int64)
+        out["scene"] = np.asarray(cols["scene"], np.int64)
+        out["frame"] = np.asarray(cols["frame"], np.int64)
+        out["visib"] = np.asarray(cols["visib"], np.float32)
+        out["has_depth"] = np.asarray(cols["has_depth"], bool)
+        return out
