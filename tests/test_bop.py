@@ -262,3 +262,21 @@ def test_shared_lmo_frames():
     q = a["q"].astype(np.float64)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1, atol=1e-5)
     assert np.isfinite(quaternion_to_matrix(q)).all()
+
+
+def test_tiny_training_on_bop_fixture(bop, tmp_path):
+    from tests.conftest import compose
+    from tripose.train import run
+
+    from .test_bigbird import TINY_REAL
+
+    out = tmp_path / "run"
+    cfg = compose(
+        ["data=linemod", f"data.root={bop[0]}", "data.min_visib=0.5", "patch.channels=[rgb,depth,normals]",
+         f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL],
+        output_dir=out,
+    )
+    run(cfg)
+    m = json.loads((out / "metrics.json").read_text())
+    # data=linemod names ids 1, 2 after LineMOD (ape, benchvise).
+    assert m["test/n"] == 2 and m["test/obj_ape/n"] == 1 and m["test/obj_benchvise/n"] == 1

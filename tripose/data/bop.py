@@ -8,10 +8,8 @@ Layout read (https://github.com/thodan/bop_toolkit/blob/master/docs/bop_datasets
     <root>/<split>/<scene>/scene_gt.json, scene_camera.json, scene_gt_info.json
 
 Real patches are cut around each ground-truth instance: the object's box centre is projected,
-the cube's side in pixels follows from its depth, and the image is first turned by the virtual
-camera rotation that puts the centre on the optical axis, so that a real crop and an on-axis
-template of the same pose look alike (DESIGN.md, known traps). The stored pose is that of the
-turned camera.
+the cube's side in pixels follows from its depth, and the off-axis view is corrected as in
+:mod:`tripose.data.realcrop`.
 """
 from __future__ import annotations
 
@@ -25,9 +23,7 @@ import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
-from tripose.data.patches import extract
-from tripose.geometry.camera import ray_to_axis_rotation
-from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.data.realcrop import RealCrops
 from tripose.render.mesh import load_mesh
 from tripose.render.renderer import View
 
@@ -252,43 +248,23 @@ class BopObjects:
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, path
 
     def real_samples(self, cube: float, size: int) -> dict[str, np.ndarray]:
-        """Cuts every kept GT instance into a patch (see the module docstring).
+        """Cuts every kept GT instance into a patch (see :mod:`tripose.data.realcrop`).
 
         Returns:
-            Arrays as in :class:`tripose.data.sets.SampleSet` (mask = inside the image), plus
-            ``scene``, ``frame`` (N,) int64, ``visib`` (N,) float32 and ``has_depth`` (N,) bool
-            (the crop has measured depth on the object's centre region).
+            The arrays of :meth:`tripose.data.realcrop.RealCrops.arrays`; the mask marks the
+            pixels inside the photo (BOP gives no object masks).
         """
         by_frame: dict[tuple[int, int], list] = {}
         for s, f, o, R, t, vis in self.instances():
             by_frame.setdefault((s, f), []).append((o, R, t, vis))
-        cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "obj", "q", "scene", "frame", "visib", "has_depth")}
+        crops = RealCrops(cube, size)
         for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
             rgb, depth, K, path = self.read_frame(s, f)
             h, w = rgb.shape[:2]
             view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
                         mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
             for o, R, t, vis in insts:
-                c = R @ self.centre(self.obj_ids[o]) + t
-                if c[2] <= cube / 2:
-                    raise ValueError(f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}: object {self.obj_ids[o]} centre "
-                                     f"at z={c[2]:.3f} m is behind the camera or inside the crop cube ({cube} m)")
-                Rc = ray_to_axis_rotation(c)
-                p = extract(view, c, cube, size, rotate=Rc)
-                centre_px = p.depth[0, size // 4: 3 * size // 4, size // 4: 3 * size // 4]
-                cols["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
-                cols["depth"].append(p.depth.astype(np.float16))
-                cols["mask"].append(p.mask)
-                cols["obj"].append(o)
-                cols["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
-                cols["scene"].append(s)
-                cols["frame"].append(f)
-                cols["visib"].append(vis)
-                cols["has_depth"].append(depth is not None and bool((centre_px < 1.0).any()))
-        out = {k: np.stack(v) for k, v in cols.items() if k in ("rgb", "depth", "mask", "q")}
-        out["obj"] = np.asarray(cols["obj"], np.int64)
-        out["scene"] = np.asarray(cols["scene"], np.int64)
-        out["frame"] = np.asarray(cols["frame"], np.int64)
-        out["visib"] = np.asarray(cols["visib"], np.float32)
-        out["has_depth"] = np.asarray(cols["has_depth"], bool)
-        return out
+                centre = R @ self.centre(self.obj_ids[o]) + t
+                where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
+                crops.add(view, R, centre, o, s, f, vis, depth is not None, where)
+        return crops.arrays()

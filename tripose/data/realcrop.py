@@ -1,0 +1,76 @@
+"""Patches of captured frames at known poses, shared by the dataset adapters (BOP, BigBIRD).
+
+A real object off the optical axis is seen along the ray through its centre. Each crop is cut
+after the virtual camera rotation that puts that centre on the axis (an exact homography), so
+it looks like an on-axis template of the pose ``Rc @ R``, which is the pose stored.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from tripose.data.patches import extract
+from tripose.geometry.camera import ray_to_axis_rotation
+from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.render.renderer import View
+
+
+class RealCrops:
+    """Accumulates real crops into the arrays of :class:`tripose.data.sets.SampleSet`.
+
+    Args:
+        cube: crop cube side, metres.
+        size: patch side, pixels.
+    """
+
+    def __init__(self, cube: float, size: int) -> None:
+        self.cube, self.size = cube, size
+        self._cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "obj", "q", "scene", "frame", "visib", "has_depth")}
+
+    def __len__(self) -> int:
+        return len(self._cols["obj"])
+
+    def add(
+        self, view: View, R: np.ndarray, centre: np.ndarray, obj: int, scene: int, frame: int,
+        visib: float = 1.0, has_depth: bool = True, where: str = "",
+    ) -> None:
+        """Cuts the crop of one instance.
+
+        Args:
+            view: the frame (depth 0 where missing; mask = object pixels, or all ones if unknown).
+            R: (3, 3) object-to-camera rotation; centre: (3,) the object's box centre, camera frame, m.
+            obj: object index; scene, frame: ids kept for reports and error messages.
+            has_depth: whether the frame has measured depth at all.
+            where: names the frame in error messages.
+        """
+        if centre[2] <= self.cube / 2:
+            raise ValueError(f"{where}: object centre at z={centre[2]:.3f} m is behind the camera or inside "
+                             f"the crop cube ({self.cube} m)")
+        Rc = ray_to_axis_rotation(centre)
+        p = extract(view, centre, self.cube, self.size, rotate=Rc)
+        s = self.size
+        middle = p.depth[0, s // 4: 3 * s // 4, s // 4: 3 * s // 4]
+        c = self._cols
+        c["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
+        c["depth"].append(p.depth.astype(np.float16))
+        c["mask"].append(p.mask)
+        c["obj"].append(obj)
+        c["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
+        c["scene"].append(scene)
+        c["frame"].append(frame)
+        c["visib"].append(visib)
+        # Measured depth inside the cube somewhere around the centre, not just a depth file.
+        c["has_depth"].append(has_depth and bool((middle < 1.0).any()))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """rgb (N,3,S,S) uint8, depth (N,1,S,S) float16, mask (N,1,S,S) bool, obj (N,) int64,
+        q (N,4) float32, scene/frame (N,) int64, visib (N,) float32, has_depth (N,) bool."""
+        c = self._cols
+        if not c["obj"]:
+            raise ValueError("no real crop was cut")
+        out = {k: np.stack(c[k]) for k in ("rgb", "depth", "mask", "q")}
+        out["obj"] = np.asarray(c["obj"], np.int64)
+        out["scene"] = np.asarray(c["scene"], np.int64)
+        out["frame"] = np.asarray(c["frame"], np.int64)
+        out["visib"] = np.asarray(c["visib"], np.float32)
+        out["has_depth"] = np.asarray(c["has_depth"], bool)
+        return out
