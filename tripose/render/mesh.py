@@ -33,10 +33,29 @@ def load_mesh(path: str | Path, scale: float = 1.0, color: tuple[int, int, int] 
     if isinstance(visual, trimesh.visual.TextureVisuals):
         material = getattr(visual, "material", None)
         image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
-        if image is None or visual.uv is None:
+        if image is None or visual.uv is None or _missing_texture_file(path):
             warnings.warn(f"mesh {path}: texture missing, using a plain colour", stacklevel=2)
             mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
     elif not visual.defined:
         warnings.warn(f"mesh {path}: no colours or texture, using a plain colour {tuple(color)}", stacklevel=2)
         mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile([*color, 255], (len(mesh.vertices), 1)))
     return mesh
+
+
+def _missing_texture_file(path: Path) -> bool:
+    """Whether a PLY names a texture file that is not there.
+
+    trimesh logs the missing file and substitutes a tiny placeholder image instead of failing,
+    so the header itself is checked (``comment TextureFile <name>``, as BOP and MeshLab write).
+    """
+    if path.suffix.lower() != ".ply":
+        return False
+    with open(path, "rb") as f:
+        for raw in f:
+            line = raw.decode("latin-1").strip()
+            if line.startswith("comment TextureFile"):
+                name = line.split(None, 2)[2] if len(line.split(None, 2)) > 2 else ""
+                return not (path.parent / name).is_file()
+            if line == "end_header":
+                return False
+    return False

@@ -1,0 +1,18 @@
+# Your own objects: every PLY/OBJ/glTF/STL file in data.root is one object (named after the file).
+# `python -m tripose.train data=meshes data.root=/path/to/models data.units=0.001`
+name: meshes
+root: null
+units: 1.0               # metres per model unit (0.001 for millimetres)
+objects:
+  _target_: tripose.data.meshes.MeshObjects
+  root: ${data.root}
+  units: ${data.units}
+batch_size: 100
+steps_per_epoch: 100
+p_same_object: 0.5
+near_k: 0
+p_near: 0.5
+val_per_object: 30
+test_per_object: 100
+test_seed: 1000
+distance_jitter: 0.1
