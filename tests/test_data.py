@@ -128,3 +128,17 @@ def test_triplets_puller_nearest_pusher_rules(tiny_sets):
     assert (t.puller != s.puller[t.anchor]).any()  # some rolls do move the puller
 
 
+
+
+def test_p_real_sets_the_share_of_real_anchors(tiny_sets):
+    sets = tiny_sets[0]
+    db, tr = sets["db"], sets["train"]
+    real = torch.zeros(len(tr.obj), dtype=torch.bool)
+    real[:5] = True  # a handful of "photos" among the renders
+    uniform = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=0, real=real).sample(4000).anchor
+    assert real[uniform].float().mean() < 0.1
+    a = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=0, real=real, p_real=0.5).sample(4000).anchor
+    assert abs(real[a].float().mean() - 0.5) < 0.03
+    assert set(a[real[a]].tolist()) == set(range(5))
+    with pytest.raises(ValueError, match="data.p_real"):
+        TripletSampler(tr.obj, tr.q, db.obj, db.q, real=real, p_real=1.5)

@@ -2,6 +2,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 import torch
 
@@ -91,3 +93,36 @@ def test_retrieval_metrics_hand_computed():
 def test_retrieval_metrics_nothing_correct():
     m = retrieval_metrics(torch.tensor([1]), torch.tensor([_q_about_z(0)]), torch.tensor([0]), torch.tensor([_q_about_z(0)]))
     assert m["test/classification"] == 0 and m["test/acc_20"] == 0 and math.isnan(m["test/mean_angle_err"])
+
+
+def test_symmetric_angle_error_takes_the_nearest_equivalent():
+    import math
+
+    import torch
+
+    from tripose.geometry.quaternion import matrix_to_quaternion
+    from tripose.metrics.pose import retrieval_metrics
+
+    # Object 0 is symmetric under a half turn about its z axis; object 1 is not.
+    half_turn = torch.from_numpy(matrix_to_quaternion(np.diag([-1.0, -1.0, 1.0]))).float()
+    sym = [torch.stack([torch.tensor([1.0, 0, 0, 0]), half_turn]), torch.tensor([[1.0, 0, 0, 0]])]
+    gt_q = torch.tensor([[1.0, 0, 0, 0]] * 3)
+    c, s = math.cos(math.radians(175) / 2), math.sin(math.radians(175) / 2)
+    pred_q = torch.tensor([[c, 0, 0, s], [c, 0, 0, s], [1.0, 0, 0, 0]])  # 175 deg about z, twice; exact once
+    gt_obj = torch.tensor([0, 1, 0])
+    m = retrieval_metrics(gt_obj, pred_q, gt_obj, gt_q, ["a", "b"], "t", symmetries=sym)
+    assert m["t/acc_10"] == pytest.approx(1 / 3) and m["t/acc_10_sym"] == pytest.approx(2 / 3)
+    assert m["t/obj_a/mean_angle_err_sym"] == pytest.approx(2.5, abs=1e-4)  # 5 deg and 0 deg
+    assert m["t/obj_b/mean_angle_err_sym"] == pytest.approx(175, abs=1e-4)  # not symmetric: unchanged
+    assert "t/acc_10_sym" not in retrieval_metrics(gt_obj, pred_q, gt_obj, gt_q, ["a", "b"], "t")
+
+
+def test_wide_model_shapes_and_bad_sizes():
+    from tripose.models.convnet import ConvNet
+
+    net = ConvNet(in_channels=4, descriptor_dim=16, patch_size=64).eval()
+    assert net(torch.randn(5, 4, 64, 64)).shape == (5, 16)
+    with pytest.raises(ValueError, match="patch.size=60 must be a positive multiple of 16"):
+        ConvNet(patch_size=60)
+    with pytest.raises(ValueError, match=r"ConvNet expects \(B, 4, 64, 64\)"):
+        net(torch.randn(2, 3, 64, 64))

@@ -58,6 +58,8 @@ def write_json_atomic(path: Path, data: dict) -> None:
 def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
     """Per-object and overall classification / angular accuracy table."""
     cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
+    if f"{prefix}/acc_20_sym" in metrics:  # symmetric objects: errors up to their symmetries too
+        cols[-1:-1] = ["acc_20_sym", "mean_angle_err_sym"]
     head = f"{'object':<12}" + "".join(f"{c:>16}" for c in cols)
     rows = [head, "-" * len(head)]
     for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
@@ -81,7 +83,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     module = TriposeModule(
         net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
         scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
-        names=dm.names, retrieval_backend=cfg.retrieval_backend,
+        names=dm.names, retrieval_backend=cfg.retrieval_backend, symmetries=dm.symmetries,
     )
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger))

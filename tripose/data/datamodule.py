@@ -18,6 +18,7 @@ from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_real, build_sets, split_real, summary
 from tripose.data.triplets import TripletSampler
+from tripose.geometry.quaternion import matrix_to_quaternion
 
 
 class TripletBatches(IterableDataset):
@@ -149,6 +150,7 @@ class TriposeDataModule(L.LightningDataModule):
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
         self.real_test_info: dict | None = None
+        self.symmetries: list[torch.Tensor] | None = None
         self.cache_hits: dict[str, bool] = {}
         self._sampler: TripletSampler | None = None
 
@@ -168,6 +170,8 @@ class TriposeDataModule(L.LightningDataModule):
         )
         if has_real:
             self._add_real()
+        if hasattr(self.objects, "symmetries"):
+            self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]
         print(summary(self.sets, self.names, self.cache_hits))
         db, tr = self.sets["db"], self.sets["train"]
         self._sampler = TripletSampler(

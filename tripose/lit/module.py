@@ -22,6 +22,7 @@ class TriposeModule(L.LightningModule):
         scheduler: an optional partial LR scheduler taking the optimiser, stepped every epoch.
         names: object names, for per-object metric keys.
         retrieval_backend: ``auto``, ``faiss`` or ``torch``.
+        symmetries: optional per-object (n_o, 4) symmetry quaternions; adds the ``*_sym`` metrics.
     """
 
     def __init__(
@@ -32,9 +33,11 @@ class TriposeModule(L.LightningModule):
         scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
         names: Sequence[str] = (),
         retrieval_backend: str = "auto",
+        symmetries: Sequence[torch.Tensor] | None = None,
     ) -> None:
         super().__init__()
-        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler"])
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"])
+        self.symmetries = symmetries
         self.net, self.loss_fn, self.optimizer_factory, self.scheduler_factory = net, loss, optimizer, scheduler
         self.names, self.retrieval_backend = list(names), retrieval_backend
         self._eval: dict[int, list[dict[str, torch.Tensor]]] = {}
@@ -79,7 +82,9 @@ class TriposeModule(L.LightningModule):
         db, qs = cat[0], cat[1]
         _, idx = Index(db["f"], self.retrieval_backend).search(qs["f"], k=1)
         nn_i = idx[:, 0]
-        m = retrieval_metrics(db["obj"][nn_i], db["q"][nn_i], qs["obj"], qs["q"], self.names or None, prefix)
+        m = retrieval_metrics(
+            db["obj"][nn_i], db["q"][nn_i], qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries
+        )
         self.last_metrics = m
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False)

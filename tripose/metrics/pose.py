@@ -5,7 +5,7 @@ from collections.abc import Sequence
 
 import torch
 
-from tripose.geometry.quaternion import quaternion_angle
+from tripose.geometry.quaternion import quaternion_angle, quaternion_multiply
 
 THRESHOLDS_DEG: tuple[int, ...] = (10, 20, 40)
 
@@ -18,6 +18,7 @@ def retrieval_metrics(
     names: Sequence[str] | None = None,
     prefix: str = "test",
     thresholds: Sequence[int] = THRESHOLDS_DEG,
+    symmetries: Sequence[torch.Tensor] | None = None,
 ) -> dict[str, float]:
     """Classification rate and angular accuracies of retrieved templates.
 
@@ -29,33 +30,60 @@ def retrieval_metrics(
         gt_obj: (N,) true object indices; gt_q: (N, 4) true quaternions.
         names: object names for the per-object keys (default: the index).
         prefix: key prefix, e.g. ``val`` or ``test``.
+        symmetries: optional, per object, (n_o, 4) quaternions of its symmetry rotations in the
+            model frame (identity included). Then ``acc_<t>_sym``, ``acc_<t>_all_sym`` and
+            ``mean_angle_err_sym`` are added, with the error of a sample the smallest over the
+            ground truth's symmetric equivalents ``q_gt * s``.
 
     Returns:
         Flat dict: ``<prefix>/classification``, ``<prefix>/acc_<t>``, ``<prefix>/acc_<t>_all``,
         ``<prefix>/mean_angle_err``, ``<prefix>/n`` and the same per object under
         ``<prefix>/obj_<name>/``.
     """
-    out = _metrics(pred_obj, pred_q, gt_obj, gt_q, prefix, thresholds)
+    err = torch.rad2deg(quaternion_angle(pred_q.double(), gt_q.double()))
+    err_sym = None if symmetries is None else symmetric_angle_error(pred_q, gt_obj, gt_q, symmetries)
+    out = _all(pred_obj, err, err_sym, gt_obj, prefix, thresholds)
     for o in gt_obj.unique().tolist():
         sel = gt_obj == o
         name = names[o] if names is not None else str(o)
-        out.update(_metrics(pred_obj[sel], pred_q[sel], gt_obj[sel], gt_q[sel], f"{prefix}/obj_{name}", thresholds))
+        out.update(_all(pred_obj[sel], err[sel], None if err_sym is None else err_sym[sel], gt_obj[sel], f"{prefix}/obj_{name}", thresholds))
     return out
 
 
-def _metrics(pred_obj, pred_q, gt_obj, gt_q, prefix, thresholds) -> dict[str, float]:
+def symmetric_angle_error(
+    pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor, symmetries: Sequence[torch.Tensor]
+) -> torch.Tensor:
+    """Per sample, the smallest angle (degrees) from ``pred_q`` to ``gt_q * s`` over the
+    object's symmetries ``s``; (N,)."""
+    err = torch.empty(len(gt_q), dtype=torch.float64)
+    for o in gt_obj.unique().tolist():
+        sel = (gt_obj == o).nonzero().squeeze(1)
+        sym = symmetries[o].double()  # (n_o, 4)
+        equiv = quaternion_multiply(gt_q[sel].double()[:, None, :], sym[None, :, :])  # (k, n_o, 4)
+        err[sel] = quaternion_angle(pred_q[sel].double()[:, None, :], equiv).min(dim=1).values
+    return torch.rad2deg(err)
+
+
+def _all(pred_obj, err, err_sym, gt_obj, prefix, thresholds) -> dict[str, float]:
+    out = _metrics(pred_obj, err, gt_obj, prefix, thresholds, "")
+    if err_sym is not None:
+        out.update({k: v for k, v in _metrics(pred_obj, err_sym, gt_obj, prefix, thresholds, "_sym").items() if not k.endswith("/n_sym")})
+    return out
+
+
+def _metrics(pred_obj, err, gt_obj, prefix, thresholds, suffix) -> dict[str, float]:
     n = len(gt_obj)
-    out: dict[str, float] = {f"{prefix}/n": float(n)}
+    out: dict[str, float] = {f"{prefix}/n{suffix}": float(n)}
     if n == 0:
         return out
     correct = pred_obj == gt_obj
-    err = torch.rad2deg(quaternion_angle(pred_q.double(), gt_q.double()))
     nc = int(correct.sum())
-    out[f"{prefix}/classification"] = nc / n
+    if not suffix:
+        out[f"{prefix}/classification"] = nc / n
     for t in thresholds:
         hit = correct & (err < t)
         # No correctly classified sample: the paper's fraction is undefined; report 0.
-        out[f"{prefix}/acc_{t}"] = float(hit.sum()) / nc if nc else 0.0
-        out[f"{prefix}/acc_{t}_all"] = float(hit.sum()) / n
-    out[f"{prefix}/mean_angle_err"] = float(err[correct].mean()) if nc else float("nan")
+        out[f"{prefix}/acc_{t}{suffix}"] = float(hit.sum()) / nc if nc else 0.0
+        out[f"{prefix}/acc_{t}_all{suffix}"] = float(hit.sum()) / n
+    out[f"{prefix}/mean_angle_err{suffix}"] = float(err[correct].mean()) if nc else float("nan")
     return out

@@ -1,0 +1,43 @@
+"""augment.color: the photometric jitter of training anchors."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tripose.augment.photometric import Photometric
+
+
+def test_gain_range_replay_and_bounds():
+    x = torch.full((64, 3, 16, 16), 0.5)
+    aug = Photometric(gain=(0.4, 0.6), channel_gain=0.0, contrast=0.0, saturation=0.0, p_blur=0.0, noise=0.0, seed=1)
+    p = aug.sample(64)
+    y = aug.apply(x, p)
+    # Pure gain on a grey patch: every pixel is 0.5 * gain, inside the configured range.
+    torch.testing.assert_close(y, 0.5 * p.gain.view(-1, 1, 1, 1).expand_as(y))
+    assert 0.2 <= float(y.min()) and float(y.max()) <= 0.3
+    torch.testing.assert_close(aug.apply(x, p), y)  # replayable
+    full = Photometric(seed=0)
+    z = full(torch.rand(32, 3, 16, 16))
+    assert z.shape == (32, 3, 16, 16) and 0 <= float(z.min()) and float(z.max()) <= 1
+    # Same seed, same draws; the generator is the augmentation's own.
+    a, b = Photometric(seed=3).sample(8), Photometric(seed=3).sample(8)
+    assert all(torch.equal(u, v) for u, v in zip(a, b))
+
+
+def test_blur_and_noise_change_texture_not_mean():
+    g = torch.Generator().manual_seed(0)
+    x = (torch.rand(16, 3, 32, 32, generator=g) > 0.5).float() * 0.5 + 0.25  # a checkerboard-like texture
+    blur = Photometric(gain=(1, 1), channel_gain=0, contrast=0, saturation=0, p_blur=1.0, blur_sigma=(1.0, 1.0), noise=0, seed=0)
+    y = blur(x)
+    assert float(y.std()) < 0.6 * float(x.std())  # blurred
+    assert abs(float(y.mean()) - float(x.mean())) < 0.01
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    ({"gain": (0.0, 1.0)}, "augment.color.gain"), ({"gain": (1.2, 0.4)}, "augment.color.gain"),
+    ({"contrast": 1.5}, "augment.color.contrast"), ({"p_blur": 2.0}, "augment.color.p_blur"),
+    ({"noise": -1.0}, "augment.color.noise"),
+])
+def test_bad_values_name_the_key(kwargs, key):
+    with pytest.raises(ValueError, match=key):
+        Photometric(**kwargs)
