@@ -280,3 +280,4 @@ def test_tiny_training_on_bop_fixture(bop, tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     # data=linemod names ids 1, 2 after LineMOD (ape, benchvise).
     assert m["test/n"] == 2 and m["test/obj_ape/n"] == 1 and m["test/obj_benchvise/n"] == 1
+

@@ -142,3 +142,30 @@ def test_p_real_sets_the_share_of_real_anchors(tiny_sets):
     assert set(a[real[a]].tolist()) == set(range(5))
     with pytest.raises(ValueError, match="data.p_real"):
         TripletSampler(tr.obj, tr.q, db.obj, db.q, real=real, p_real=1.5)
+
+
+def test_real_crop_surroundings_behind_rendered_anchors():
+    from tripose.data.datamodule import TripletBatches
+    from tripose.data.patches import InputFormat
+    from tripose.data.sets import SampleSet
+
+    s, n_syn, n_real = 16, 6, 2
+    rgb = torch.zeros(n_syn + n_real, 3, s, s, dtype=torch.uint8)
+    rgb[n_syn:] = 200  # "photos": bright everywhere
+    mask = torch.zeros(n_syn + n_real, 1, s, s, dtype=torch.bool)
+    mask[:, :, 6:10, 6:10] = True
+    q = torch.tensor([[1.0, 0, 0, 0]]).repeat(n_syn + n_real, 1)
+    real = torch.tensor([False] * n_syn + [True] * n_real)
+    train = SampleSet(rgb, torch.ones(n_syn + n_real, 1, s, s).half(), mask, torch.zeros(n_syn + n_real, dtype=torch.long), q, real)
+    db = SampleSet(rgb[:2], torch.ones(2, 1, s, s).half(), mask[:2], torch.zeros(2, dtype=torch.long), q[:2])
+    sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0, real=real, p_real=0.0)
+    fmt = InputFormat(("rgb",), "fixed", 0.3)
+    for p, lit in ((0.0, 0.0), (1.0, 1.0)):
+        ds = TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, p_real_background=p)
+        _, raw = ds.make_batch(return_raw=True)
+        a = raw["rgb_anchor"]
+        outside = ~mask[0, 0]
+        assert float((a[:, :, outside] > 0.5).float().mean()) == lit  # the photo's clutter, or black
+        assert float(a[:, :, ~outside].max()) == 0.0  # the rendered object itself is untouched
+    with pytest.raises(ValueError, match="data.p_real_background"):
+        TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, p_real_background=2.0)

@@ -27,10 +27,15 @@ class TripletBatches(IterableDataset):
     def __init__(
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
+        p_real_background: float = 0.0,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
         self.background, self.fmt, self.batch, self.steps, self.inplane = background, fmt, batch, steps, inplane
         self.color = color
+        if not 0.0 <= p_real_background <= 1.0:
+            raise ValueError(f"data.p_real_background must be in [0, 1], got {p_real_background}")
+        self.p_real_background = p_real_background
+        self._real_idx = train.real.nonzero().squeeze(1)
         # Templates never change, so their normals are computed once; anchors' depend on the fill.
         self.db_normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
 
@@ -56,6 +61,8 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
+        if self.p_real_background > 0 and len(self._real_idx):
+            rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
         x = [self.fmt(rgb_a, depth_a)]
@@ -71,6 +78,33 @@ class TripletBatches(IterableDataset):
             "q_anchor": q_a, "q_pusher": db.q[k],
         }
         return (batch, raw) if return_raw else batch
+
+
+    def _real_backgrounds(self, a, rgb, depth, mask):
+        """Puts the surroundings of real training crops behind a share of the rendered anchors.
+
+        Clutter from the dataset's own scenes is closer to the test crops' than any synthetic
+        noise. The crop is shifted by half its side (+- a quarter, wrapping) and maybe mirrored,
+        so that its own object moves out of the centre, where the rendered object is pasted.
+        """
+        g, s = self.sampler.generator, rgb.shape[-1]
+        use = (~self.train.real[a]) & (torch.rand(len(a), generator=g) < self.p_real_background)
+        rows = use.nonzero().squeeze(1)
+        if len(rows) == 0:
+            return rgb, depth
+        src = self._real_idx[torch.randint(len(self._real_idx), (len(rows),), generator=g)]
+        shifts = s // 2 + torch.randint(-(s // 4), s // 4 + 1, (len(rows), 2), generator=g)
+        flips = torch.rand(len(rows), generator=g) < 0.5
+        rgb, depth = rgb.clone(), depth.clone()
+        for r, j, (dy, dx), flip in zip(rows.tolist(), src.tolist(), shifts.tolist(), flips.tolist()):
+            bg_rgb = torch.roll(self.train.rgb[j].float() / 255, (dy, dx), dims=(1, 2))
+            bg_depth = torch.roll(self.train.depth[j].float(), (dy, dx), dims=(1, 2))
+            if flip:
+                bg_rgb, bg_depth = bg_rgb.flip(-1), bg_depth.flip(-1)
+            m = mask[r]
+            rgb[r] = torch.where(m, rgb[r], bg_rgb)
+            depth[r] = torch.where(m, depth[r], bg_depth)
+        return rgb, depth
 
 
 class EvalBatches(Dataset):
@@ -111,6 +145,8 @@ class TriposeDataModule(L.LightningDataModule):
         real_train_fraction: for sources with real frames (BOP), the fraction of real samples
             (those nearest to a template) that joins S_train; the rest is the test set.
         p_real: probability that an anchor is a real sample (None: uniform over S_train).
+        p_real_background: probability that a rendered anchor gets the surroundings of a real
+            training crop as background instead of the noise (0: off).
     """
 
     def __init__(
@@ -134,6 +170,7 @@ class TriposeDataModule(L.LightningDataModule):
         eval_batch_size: int = 512,
         real_train_fraction: float = 0.5,
         p_real: float | None = None,
+        p_real_background: float = 0.0,
     ) -> None:
         super().__init__()
         if batch_size < 1:
@@ -144,7 +181,7 @@ class TriposeDataModule(L.LightningDataModule):
         self.fmt, self.background, self.inplane, self.color = fmt, background, inplane, color
         if not 0.0 <= real_train_fraction <= 1.0:
             raise ValueError(f"data.real_train_fraction must be in [0, 1], got {real_train_fraction}")
-        self.real_train_fraction, self.p_real = real_train_fraction, p_real
+        self.real_train_fraction, self.p_real, self.p_real_background = real_train_fraction, p_real, p_real_background
         self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
         self.near_k, self.p_near = near_k, p_near
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
@@ -202,7 +239,7 @@ class TriposeDataModule(L.LightningDataModule):
     def train_dataloader(self) -> DataLoader:
         ds = TripletBatches(
             self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
-            self.batch_size, self.steps_per_epoch, self.inplane, self.color,
+            self.batch_size, self.steps_per_epoch, self.inplane, self.color, self.p_real_background,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 
