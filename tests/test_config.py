@@ -74,3 +74,26 @@ def test_bad_value_fails_before_rendering(tmp_path):
     with pytest.raises(ConfigError, match="loss.margin"):
         run(cfg)
     assert not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("override, key", [
+    ("data.real_train_fraction=1.5", "data.real_train_fraction"),
+    ("data.p_real=-0.1", "data.p_real"),
+    ("data.p_real_background=2", "data.p_real_background"),
+])
+def test_real_data_keys_checked(override, key):
+    from tripose.config import ConfigError, validate
+
+    cfg = compose(["data=linemod", "data.root=/nowhere", override])
+    with pytest.raises(ConfigError, match=key):
+        validate(cfg)
+
+
+def test_linemod_and_bigbird_configs_compose():
+    cfg = compose(["data=linemod", "data.root=/x"])
+    assert cfg.patch.cube == 0.25 and cfg.views.distance == 1.0 and cfg.augment.color.gain == [0.4, 1.2]
+    assert cfg.trainer.max_epochs == 150 and cfg.data.names[8] == "driller"
+    # Command-line values still win over what the data config sets.
+    assert compose(["data=linemod", "patch.cube=0.3"]).patch.cube == 0.3
+    cfg = compose(["data=bigbird", "data.root=/x"])
+    assert cfg.data.objects._target_.endswith("BigBirdObjects") and cfg.views.distance == 0.7

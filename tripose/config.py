@@ -60,6 +60,9 @@ def validate(cfg: DictConfig) -> None:
     frac = cfg.data.get("real_train_fraction", 0.5)
     if not 0 <= frac <= 1:
         raise ConfigError(f"data.real_train_fraction must be in [0, 1], got {frac}")
+    p_bg = cfg.data.get("p_real_background", 0.0)
+    if not 0 <= p_bg <= 1:
+        raise ConfigError(f"data.p_real_background must be in [0, 1], got {p_bg}")
     p_real = cfg.data.get("p_real")
     if p_real is not None and not 0 <= p_real <= 1:
         raise ConfigError(f"data.p_real must be in [0, 1] or null, got {p_real}")
