@@ -10,6 +10,7 @@ the real sizes: only tensor work is timed here, not rendering.
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import torch
@@ -37,11 +38,15 @@ def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
 
 
 def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    t = time.perf_counter()
+    """Median seconds of ``repeats`` calls after two warm-up calls."""
+    fn()
+    fn()
+    times = []
     for _ in range(repeats):
+        t = time.perf_counter()
         fn()
-    return (time.perf_counter() - t) / repeats
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
 
 
 def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth")) -> list[dict]:

@@ -1,14 +1,51 @@
-"""``make bench``: runs every benchmark and prints Markdown for docs/benchmarks.md."""
+"""``make bench``: runs the benchmarks, writes ``bench/results/*.json`` and ``docs/benchmarks.md``."""
 from __future__ import annotations
+
+import json
+import os
+import platform
+from pathlib import Path
+
+import torch
 
 from bench import batch_generation
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def machine() -> str:
+    """CPU model, cores, torch version and threads, for every figure's context."""
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
 
 def main() -> None:
-    for channels in (("rgb", "depth"), ("rgb", "depth", "normals")):
+    sections, results = [], {"machine": machine()}
+    for channels in (("rgb", "depth"), ("rgb", "depth", "normals"), ("rgb",)):
         rows = batch_generation.main(300, 20, channels)
-        print(batch_generation.report(rows, 300, channels))
-        print()
+        results["batch_generation_" + "_".join(channels)] = rows
+        sections.append(batch_generation.report(rows, 300, channels))
+    write_atomic(ROOT / "bench" / "results" / "batch_generation.json", json.dumps(results, indent=2))
+    doc = "\n\n".join(
+        ["# Benchmarks", f"Written by `make bench` (median of 20 repeats after two warm-up calls). Machine: {results['machine']}.",
+         "## Online batch generation vs a training step", *sections]
+    )
+    write_atomic(ROOT / "docs" / "benchmarks.md", doc + "\n")
+    print(doc)
 
 
 if __name__ == "__main__":
