@@ -61,13 +61,13 @@ def format_table(metrics: dict[str, float], names: list[str], prefix: str = "tes
     cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
     if f"{prefix}/acc_20_sym" in metrics:  # symmetric objects: errors up to their symmetries too
         cols[-1:-1] = ["acc_20_sym", "mean_angle_err_sym"]
-    head = f"{'object':<12}" + "".join(f"{c:>16}" for c in cols)
+    head = f"{'object':<12}" + "".join(f"{c:>20}" for c in cols)
     rows = [head, "-" * len(head)]
     for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
         vals = []
         for c in cols:
             v = metrics.get(f"{p}/{c}", math.nan)
-            vals.append(f"{int(v):>16d}" if c == "n" and not math.isnan(v) else f"{v:>16.3f}")
+            vals.append(f"{int(v):>20d}" if c == "n" and not math.isnan(v) else f"{v:>20.3f}")
         rows.append(f"{label:<12}" + "".join(vals))
     return "\n".join(rows)
 

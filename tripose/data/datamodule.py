@@ -36,8 +36,14 @@ class TripletBatches(IterableDataset):
             raise ValueError(f"data.p_real_background must be in [0, 1], got {p_real_background}")
         self.p_real_background = p_real_background
         self._real_idx = train.real.nonzero().squeeze(1)
-        # Templates never change, so their normals are computed once; anchors' depend on the fill.
+        # Templates never change, so their input planes are built once (float16, about 2 bytes per
+        # plane and pixel); anchors' depend on the fill and are built every step.
         self.db_normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
+        self.db_x = torch.cat([
+            fmt(db.rgb[i: i + 1024].float() / 255, db.depth[i: i + 1024].float(),
+                None if self.db_normals is None else self.db_normals[i: i + 1024]).half()
+            for i in range(0, len(db), 1024)
+        ])
 
     def __len__(self) -> int:
         return self.steps
@@ -65,15 +71,18 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
-        x = [self.fmt(rgb_a, depth_a)]
+        xa = self.fmt(rgb_a, depth_a)
+        n = len(xa)
+        # One output buffer: the templates' float16 planes are converted while copied in.
+        x = torch.empty((3 * n, *xa.shape[1:]), dtype=torch.float32)
+        x[:n] = xa
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
-        for role, idx in (("puller", p), ("pusher", k)):
-            normals = self.db_normals[idx] if self.db_normals is not None else None
-            rgb, depth = db.rgb[idx].float() / 255, db.depth[idx].float()
-            x.append(self.fmt(rgb, depth, normals))
-            raw.update({f"rgb_{role}": rgb, f"depth_{role}": depth})
+        for j, (role, idx) in enumerate((("puller", p), ("pusher", k)), start=1):
+            x[j * n: (j + 1) * n] = self.db_x[idx]
+            if return_raw:
+                raw.update({f"rgb_{role}": db.rgb[idx].float() / 255, f"depth_{role}": db.depth[idx].float()})
         batch = {
-            "x": torch.cat(x),
+            "x": x,
             "obj_anchor": tr.obj[a], "obj_pusher": db.obj[k],
             "q_anchor": q_a, "q_pusher": db.q[k],
         }

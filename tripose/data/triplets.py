@@ -111,9 +111,10 @@ class TripletSampler:
 
     def nearest(self, obj: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """Index of the template of object ``obj`` nearest to pose ``q``; (B,), (B, 4) -> (B,)."""
-        ang = quaternion_angle(q[:, None, :], self.db_q[None, :, :])  # (B, M)
-        ang = torch.where(self.db_obj[None, :] == obj[:, None], ang, torch.inf)
-        return ang.argmin(dim=1)
+        # The angle 2 acos|q . d| falls as |q . d| grows: one matrix product instead of B x M angles.
+        dots = (q @ self.db_q.T).abs()  # (B, M)
+        dots = torch.where(self.db_obj[None, :] == obj[:, None], dots, -1.0)
+        return dots.argmax(dim=1)
 
     def _anchors(self, batch: int) -> torch.Tensor:
         g = self.generator
