@@ -40,6 +40,11 @@ def main() -> None:
         results["batch_generation_" + "_".join(channels)] = rows
         sections.append(batch_generation.report(rows, 300, channels))
     write_atomic(ROOT / "bench" / "results" / "batch_generation.json", json.dumps(results, indent=2))
+    frac = next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]
+    verdict = "met" if frac <= 0.15 else "NOT met"
+    sections.insert(0, f"Target (issue 3): fractal batch generation for 300 triplets <= 15% of a step. Measured "
+                       f"{100 * frac:.1f}% for `[rgb, depth]`: {verdict}. What remains is mostly tensor copies "
+                       "(packing, the in-plane warp, stacking 900 patches), not the noise itself.")
     doc = "\n\n".join(
         ["# Benchmarks", f"Written by `make bench` (median of 20 repeats after two warm-up calls). Machine: {results['machine']}.",
          "## Online batch generation vs a training step", *sections]
