@@ -88,7 +88,6 @@ class TripletBatches(IterableDataset):
         }
         return (batch, raw) if return_raw else batch
 
-
     def _real_backgrounds(self, a, rgb, depth, mask):
         """Puts the surroundings of real training crops behind a share of the rendered anchors.
 

@@ -72,8 +72,9 @@ class SampleSet:
         mask: (N, 1, S, S) bool object pixels.
         obj: (N,) int64 object index (0-based, into the object list).
         q: (N, 4) float32 object-to-camera rotation, quaternion (w, x, y, z).
-        real: (N,) bool, captured (not rendered) samples; their mask marks the pixels inside
-            the photo, so background fills only touch padding and uncovered corners.
+        real: (N,) bool, captured (not rendered) samples. Their mask is the object's where the
+            dataset has masks (BigBIRD), else every pixel inside the photo (BOP), so background
+            fills touch only the studio background, or only padding and uncovered corners.
     """
 
     rgb: torch.Tensor
@@ -286,7 +287,7 @@ def split_real(
     train = []
     for o in obj.unique().tolist():
         idx = (obj == o).nonzero().squeeze(1)
-        # Sort by distance, ties by the seeded random key (distances are ~1e-3 rad apart at least).
+        # Sort by distance to the nearest template; equal distances by the seeded random key.
         order = np.lexsort((jitter[idx].numpy(), dist[idx].numpy()))
         train.append(idx[torch.from_numpy(order[: int(round(fraction * len(idx)))])])
     tr = torch.cat(train).sort().values if train else torch.empty(0, dtype=torch.long)
