@@ -35,3 +35,21 @@ def compose(overrides: list[str] | None = None, output_dir: str | Path = "/tmp/t
         del cfg["hydra"]
     OmegaConf.resolve(cfg)
     return cfg
+
+
+#: The smallest real training through ``tripose.train.run``: coarse grids, 32 px, 3 steps.
+TINY_REAL = [
+    "views.db_level=0", "views.train_level=1", "views.inplane=false", "patch.size=32", "data.val_per_object=3",
+    "data.batch_size=16", "data.steps_per_epoch=3", "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
+]
+
+
+def run_tiny(overrides: list[str], tmp_path: Path) -> dict:
+    """Trains and tests with ``overrides + TINY_REAL`` into ``tmp_path/run``; returns the saved metrics.json."""
+    import json
+
+    from tripose.train import run
+
+    out = tmp_path / "run"
+    run(compose([*overrides, f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL], output_dir=out))
+    return json.loads((out / "metrics.json").read_text())

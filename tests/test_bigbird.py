@@ -14,6 +14,7 @@ from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
 
 from .bigbird_fixture import IR_FROM_RGB, K_DEPTH, K_RGB, camera_from_table, write_bigbird
+from .conftest import run_tiny
 
 CUBE, SIZE = 0.3, 64
 
@@ -109,26 +110,8 @@ def test_bad_bigbird_folders(bigbird, tmp_path, breakage, error, match):
         BigBirdObjects(root, **kwargs).real_samples(CUBE, SIZE)
 
 
-TINY_REAL = [
-    "views.db_level=0", "views.train_level=1", "views.inplane=false", "patch.size=32", "data.val_per_object=3",
-    "data.batch_size=16", "data.steps_per_epoch=3", "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
-]
-
-
 def test_tiny_training_on_bigbird(bigbird, tmp_path):
-    import json
-
-    from tests.conftest import compose
-    from tripose.train import run
-
-    out = tmp_path / "run"
-    cfg = compose(
-        ["data=bigbird", f"data.root={bigbird[0]}", "data.cameras=[1,5]", "patch.channels=[rgb,depth,normals]",
-         f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL],
-        output_dir=out,
-    )
-    run(cfg)
-    m = json.loads((out / "metrics.json").read_text())
+    m = run_tiny(["data=bigbird", f"data.root={bigbird[0]}", "data.cameras=[1,5]", "patch.channels=[rgb,depth,normals]"], tmp_path)
     # 2 objects x 2 cameras x 4 angles = 16 real crops; half are the test set.
     assert m["test/n"] == 8 and m["test/obj_toy_a/n"] == 4
     assert 0.0 <= m["test/classification"] <= 1.0

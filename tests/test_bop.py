@@ -17,7 +17,7 @@ from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle_np, quaternion_to_matrix
 
 from .bop_fixture import write_bop
-from .conftest import SHARED_DATA
+from .conftest import SHARED_DATA, run_tiny
 
 CUBE, SIZE = 0.3, 64
 
@@ -265,19 +265,6 @@ def test_shared_lmo_frames():
 
 
 def test_tiny_training_on_bop_fixture(bop, tmp_path):
-    from tests.conftest import compose
-    from tripose.train import run
-
-    from .test_bigbird import TINY_REAL
-
-    out = tmp_path / "run"
-    cfg = compose(
-        ["data=linemod", f"data.root={bop[0]}", "data.min_visib=0.5", "patch.channels=[rgb,depth,normals]",
-         f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL],
-        output_dir=out,
-    )
-    run(cfg)
-    m = json.loads((out / "metrics.json").read_text())
+    m = run_tiny(["data=linemod", f"data.root={bop[0]}", "data.min_visib=0.5", "patch.channels=[rgb,depth,normals]"], tmp_path)
     # data=linemod names ids 1, 2 after LineMOD (ape, benchvise).
     assert m["test/n"] == 2 and m["test/obj_ape/n"] == 1 and m["test/obj_benchvise/n"] == 1
-

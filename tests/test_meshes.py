@@ -1,7 +1,6 @@
 """data=meshes: a folder of the user's own models; units, colours and missing textures."""
 from __future__ import annotations
 
-import json
 import warnings
 
 import numpy as np
@@ -11,7 +10,7 @@ import trimesh
 from tripose.data.meshes import MeshObjects
 from tripose.data.toy import toy_mesh
 
-from .conftest import SHARED_DATA, compose
+from .conftest import SHARED_DATA, run_tiny
 
 
 def _folder(tmp_path):
@@ -82,13 +81,5 @@ def test_shared_textured_and_untextured_meshes(tmp_path):
 
 
 def test_tiny_training_on_mesh_folder(tmp_path):
-    from tripose.train import run
-
-    from .test_bigbird import TINY_REAL
-
-    out = tmp_path / "run"
-    cfg = compose(["data=meshes", f"data.root={_folder(tmp_path)}", "data.units=0.001", "data.test_per_object=5",
-                   f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL], output_dir=out)
-    run(cfg)
-    m = json.loads((out / "metrics.json").read_text())
+    m = run_tiny(["data=meshes", f"data.root={_folder(tmp_path)}", "data.units=0.001", "data.test_per_object=5"], tmp_path)
     assert m["test/n"] == 10 and m["test/obj_part1/n"] == 5

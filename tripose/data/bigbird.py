@@ -28,6 +28,7 @@ import trimesh
 from tqdm.auto import tqdm
 
 from tripose.data.realcrop import RealCrops
+from tripose.data.source import file_fingerprint, require_root
 from tripose.render.mesh import load_mesh
 from tripose.render.renderer import View
 
@@ -94,11 +95,7 @@ class BigBirdObjects:
         angle_step: int = 3,
         reference: int = 5,
     ) -> None:
-        if root is None or str(root) == "":
-            raise ValueError("data.root is not set: give the folder of BigBIRD object folders")
-        self.root = Path(root).expanduser().resolve()
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"data.root: BigBIRD root not found: {self.root}")
+        self.root = require_root(root, "BigBIRD root", "give the folder of BigBIRD object folders")
         if objects is None:
             objects = sorted(p.name for p in self.root.iterdir() if (p / "calibration.h5").is_file())
             if not objects:
@@ -110,6 +107,7 @@ class BigBirdObjects:
         if angle_step < 3 or angle_step % 3:
             raise ValueError(f"data.angle_step must be a positive multiple of 3 degrees, got {angle_step}")
         self.cameras, self.angle_step, self.reference = [int(c) for c in cameras], int(angle_step), int(reference)
+        self._centres: dict[str, np.ndarray] = {}
 
     @property
     def names(self) -> list[str]:
@@ -124,10 +122,9 @@ class BigBirdObjects:
         raise FileNotFoundError(f"no mesh for BigBIRD object {obj}: looked for {', '.join(str(d / p) for p in _MESHES)}")
 
     def key(self) -> dict:
-        files = []
-        for o in self.objects:
-            for p in (self.root / o / "calibration.h5", self.mesh_path(o)):
-                files.append([str(p.relative_to(self.root)), p.stat().st_size, int(p.stat().st_mtime)])
+        files = file_fingerprint(
+            (p for o in self.objects for p in (self.root / o / "calibration.h5", self.mesh_path(o))), self.root
+        )
         return {"source": "bigbird", "root": str(self.root), "objects": self.objects, "cameras": self.cameras,
                 "angle_step": self.angle_step, "reference": self.reference, "files": files, "adapter": 1}
 
@@ -141,10 +138,12 @@ class BigBirdObjects:
         return out
 
     def centre(self, obj: str, mesh: trimesh.Trimesh | None = None) -> np.ndarray:
-        """The mesh's box centre in the turntable frame, metres."""
-        m = mesh if mesh is not None else load_mesh(self.mesh_path(obj))
-        lo, hi = m.bounds
-        return (lo + hi) / 2
+        """The mesh's box centre in the turntable frame, metres (the mesh is read once per object)."""
+        if obj not in self._centres:
+            m = mesh if mesh is not None else load_mesh(self.mesh_path(obj))
+            lo, hi = m.bounds
+            self._centres[obj] = (lo + hi) / 2
+        return self._centres[obj]
 
     def pose(self, obj: str, camera: int, angle: int) -> tuple[np.ndarray, np.ndarray]:
         """Object-to-camera (R, t) of the mesh in camera NP``camera`` at a turntable angle."""
@@ -204,13 +203,12 @@ class BigBirdObjects:
         crops = RealCrops(cube, size)
         angles = range(0, 360, self.angle_step)
         jobs = [(i, o, c, a) for i, o in enumerate(self.objects) for c in self.cameras for a in angles]
-        centres = {o: self.centre(o) for o in self.objects}
         for i, o, c, a in tqdm(jobs, desc="cut BigBIRD crops", leave=False):
             if not (self.root / o / f"NP{c}_{a}.jpg").is_file():
                 continue  # captures are not always complete
             R, t = self.pose(o, c, a)
             view, has_depth = self.read_view(o, c, a)
-            crops.add(view, R, R @ centres[o] + t, i, c, a, 1.0, has_depth, f"{self.root / o}/NP{c}_{a}")
+            crops.add(view, R, R @ self.centre(o) + t, i, c, a, 1.0, has_depth, f"{self.root / o}/NP{c}_{a}")
         if len(crops) == 0:
             raise FileNotFoundError(f"no BigBIRD image NP{self.cameras}_<angle>.jpg found under {self.root} for {self.objects}")
         return crops.arrays()

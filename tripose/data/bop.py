@@ -24,6 +24,7 @@ import trimesh
 from tqdm.auto import tqdm
 
 from tripose.data.realcrop import RealCrops
+from tripose.data.source import file_fingerprint, require_root
 from tripose.render.mesh import load_mesh
 from tripose.render.renderer import View
 
@@ -38,11 +39,6 @@ def read_json(path: Path, what: str) -> object:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"BOP {what} {path} is not valid JSON: {e}") from e
-
-
-def _fingerprint(paths: Sequence[Path]) -> list[list]:
-    """(name, size, mtime) of files, so a cache notices when the dataset changes on disk."""
-    return [[p.name, p.stat().st_size, int(p.stat().st_mtime)] for p in paths if p.exists()]
 
 
 class BopObjects:
@@ -68,11 +64,7 @@ class BopObjects:
         names: Mapping[int, str] | None = None,
         models: str = "models",
     ) -> None:
-        if root is None or str(root) == "":
-            raise ValueError("data.root is not set: give the BOP dataset root, e.g. data.root=../shared/data/lmo")
-        self.root = Path(root).expanduser().resolve()
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"data.root: BOP dataset root not found: {self.root}")
+        self.root = require_root(root, "BOP dataset root", "give the BOP dataset root, e.g. data.root=../shared/data/lmo")
         self.models_dir = self.root / models
         if not self.models_dir.is_dir():
             raise FileNotFoundError(f"data.root: no models folder in the BOP root: {self.models_dir}")
@@ -149,7 +141,7 @@ class BopObjects:
         files += [self.scene_dir(s) / n for s in self.scenes for n in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json")]
         return {
             "source": "bop", "root": str(self.root), "obj_ids": self.obj_ids, "scenes": self.scenes,
-            "split": self.split, "files": _fingerprint(files), "adapter": 1,
+            "split": self.split, "files": file_fingerprint(files, self.root), "adapter": 1,
         }
 
     def centre(self, obj_id: int) -> np.ndarray:
@@ -202,7 +194,8 @@ class BopObjects:
                     o = int(g["obj_id"])
                     if o not in index:
                         continue
-                    vis = info.get(f, [{}] * (k + 1))[k].get("visib_fract", 1.0) if info else 1.0
+                    # No scene_gt_info.json (allowed when min_visib is 0): every instance counts as visible.
+                    vis = info[f][k].get("visib_fract", 1.0) if f in info else 1.0
                     if vis < self.min_visib:
                         continue
                     R = np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)

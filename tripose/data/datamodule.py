@@ -38,10 +38,10 @@ class TripletBatches(IterableDataset):
         self._real_idx = train.real.nonzero().squeeze(1)
         # Templates never change, so their input planes are built once (float16, about 2 bytes per
         # plane and pixel); anchors' depend on the fill and are built every step.
-        self.db_normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
+        normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
         self.db_x = torch.cat([
             fmt(db.rgb[i: i + 1024].float() / 255, db.depth[i: i + 1024].float(),
-                None if self.db_normals is None else self.db_normals[i: i + 1024]).half()
+                None if normals is None else normals[i: i + 1024]).half()
             for i in range(0, len(db), 1024)
         ])
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from tripose.data.source import file_fingerprint, require_root
 from tripose.render.mesh import load_mesh
 
 #: File types read (by trimesh).
@@ -23,11 +24,7 @@ class MeshObjects:
     """
 
     def __init__(self, root: str | Path | None, units: float = 1.0, color: tuple[int, int, int] = (180, 180, 180)) -> None:
-        if root is None or str(root) == "":
-            raise ValueError("data.root is not set: give a folder of PLY/OBJ/glTF meshes")
-        self.root = Path(root).expanduser().resolve()
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"data.root: mesh folder not found: {self.root}")
+        self.root = require_root(root, "mesh folder", "give a folder of PLY/OBJ/glTF meshes")
         if not units > 0:
             raise ValueError(f"data.units must be > 0 (metres per model unit), got {units}")
         self.files = sorted(p for p in self.root.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
@@ -40,8 +37,8 @@ class MeshObjects:
         return [p.stem for p in self.files]
 
     def key(self) -> dict:
-        files = [[p.name, p.stat().st_size, int(p.stat().st_mtime)] for p in self.files]
-        return {"source": "meshes", "root": str(self.root), "units": self.units, "color": list(self.color), "files": files}
+        return {"source": "meshes", "root": str(self.root), "units": self.units, "color": list(self.color),
+                "files": file_fingerprint(self.files, self.root)}
 
     def meshes(self) -> list[trimesh.Trimesh]:
         """The meshes in metres, centred on their bounding box."""

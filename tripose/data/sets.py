@@ -17,6 +17,7 @@ from tqdm.auto import tqdm
 from tripose.augment.background import SmoothColour
 from tripose.data.cache import load_or_build
 from tripose.data.patches import extract
+from tripose.data.triplets import nearest_templates
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
 from tripose.geometry.sampling import hemisphere_viewpoints, inplane_angles, random_hemisphere_viewpoints
@@ -279,8 +280,6 @@ def split_real(
     """
     if not 0.0 <= fraction <= 1.0:
         raise ValueError(f"data.real_train_fraction must be in [0, 1], got {fraction}")
-    from tripose.data.triplets import nearest_templates
-
     near = nearest_templates(obj, q, db_obj, db_q, k=1)[:, 0]
     dist = quaternion_angle(q, db_q[near]).double()
     jitter = torch.rand(len(obj), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)

@@ -67,13 +67,14 @@ def symmetric_angle_error(
 def _all(pred_obj, err, err_sym, gt_obj, prefix, thresholds) -> dict[str, float]:
     out = _metrics(pred_obj, err, gt_obj, prefix, thresholds, "")
     if err_sym is not None:
-        out.update({k: v for k, v in _metrics(pred_obj, err_sym, gt_obj, prefix, thresholds, "_sym").items() if not k.endswith("/n_sym")})
+        out.update(_metrics(pred_obj, err_sym, gt_obj, prefix, thresholds, "_sym"))
     return out
 
 
 def _metrics(pred_obj, err, gt_obj, prefix, thresholds, suffix) -> dict[str, float]:
+    """Accuracies of one error measure; ``n`` and classification only for the plain one (no suffix)."""
     n = len(gt_obj)
-    out: dict[str, float] = {f"{prefix}/n{suffix}": float(n)}
+    out: dict[str, float] = {} if suffix else {f"{prefix}/n": float(n)}
     if n == 0:
         return out
     correct = pred_obj == gt_obj
