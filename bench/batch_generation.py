@@ -16,13 +16,14 @@ import time
 import torch
 
 from tripose.augment.background import FractalNoise, NoBackground, Shapes, WhiteNoise
-from tripose.augment.inplane import InplaneJitter
+from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
 from tripose.data.sets import SampleSet
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
+from tripose.runtime import keep_freed_memory
 
 
 def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
@@ -37,19 +38,27 @@ def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
     )
 
 
-def timed(fn, repeats: int) -> float:
-    """Median seconds of ``repeats`` calls after two warm-up calls."""
-    fn()
-    fn()
-    times = []
+def timed_pair(a, b, repeats: int) -> tuple[float, float]:
+    """Median seconds of ``a`` and of ``b``, called alternately so that both see the same machine.
+
+    This VM's speed drifts by 20-30% over tens of seconds; timing the two in separate windows
+    made their ratio swing by as much.
+    """
+    for _ in range(2):
+        a(), b()
+    ta, tb = [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        a()
+        ta.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        b()
+        tb.append(time.perf_counter() - t)
+    return statistics.median(ta), statistics.median(tb)
 
 
 def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth")) -> list[dict]:
+    keep_freed_memory()  # as the training entry point does
     torch.manual_seed(0)
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
@@ -69,12 +78,55 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
         out["loss"].backward()
         opt.step()
 
-    t_step = timed(step, repeats)
     rows = []
     for name, noise in [("none", NoBackground()), ("white", WhiteNoise()), ("fractal", FractalNoise()), ("shapes", Shapes())]:
         ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
-        t_batch = timed(ds.make_batch, repeats)
+        t_batch, t_step = timed_pair(ds.make_batch, step, repeats)
         rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})
+    return rows
+
+
+def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
+    """Median ms of each stage of a fractal ``[rgb, depth]`` batch, called in ``make_batch``'s order.
+
+    Shows what bounds the batch time; the stages are the same public calls ``make_batch`` makes.
+    """
+    keep_freed_memory()
+    db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
+    sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
+    fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), FractalNoise(), InplaneJitter(7.5)
+    ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter)
+    roll = jitter(batch, sampler.generator)
+    a, p, k, _, _ = sampler.sample(batch, roll)
+    rgb = torch.index_select(train.rgb, 0, a).float() / 255
+    depth, mask = torch.index_select(train.depth, 0, a).float(), torch.index_select(train.mask, 0, a)
+    rgb_r, depth_r, mask_r, _ = rotate_patches(rgb, depth, mask, roll)
+    filled = noise.fill_batch(rgb_r, depth_r, mask_r)
+
+    def pack_out() -> None:
+        x = torch.empty((3 * batch, 2 + 2, 64, 64))
+        fmt(*filled, out=x[:batch])
+        x[batch: 2 * batch] = torch.index_select(ds.db_x, 0, p)
+        x[2 * batch:] = torch.index_select(ds.db_x, 0, k)
+
+    calls = [
+        ("triplet sampling (nearest template to the rolled pose)", lambda: sampler.sample(batch, roll)),
+        ("gather anchors (uint8/float16 -> float32)", lambda: (torch.index_select(train.rgb, 0, a).float() / 255,
+                                                               torch.index_select(train.depth, 0, a).float())),
+        ("in-plane roll (grid_sample, 3 bilinear + 1 nearest planes)", lambda: rotate_patches(rgb, depth, mask, roll)),
+        ("fractal noise: 4 octaves x 4 planes", lambda: noise.sample(batch, 64)),
+        ("fill (kornia call, lerp into the packed planes)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
+        ("format anchors + copy 600 template patches", pack_out),
+    ]
+    rows = []
+    for name, fn in calls:
+        fn()
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        rows.append({"stage": name, "ms": 1e3 * statistics.median(times)})
     return rows
 
 

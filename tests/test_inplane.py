@@ -68,7 +68,7 @@ def test_zero_angle_is_identity():
     depth = torch.rand(2, 1, 8, 8, generator=g)
     mask = depth < 0.5
     r, d, m, _ = rotate_patches(rgb, depth, mask, torch.zeros(2))
-    assert torch.allclose(r, rgb, atol=1e-5) and torch.allclose(d, depth) and torch.equal(m, mask)
+    assert torch.allclose(r, rgb, atol=1e-5) and torch.allclose(d, depth, rtol=0, atol=3e-7) and torch.equal(m, mask)
 
 
 def test_jitter_range_and_off():

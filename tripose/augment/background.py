@@ -32,7 +32,10 @@ def fill(
     rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, bg_rgb: torch.Tensor, bg_depth: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Pastes backgrounds behind the object: (B, 3|1, S, S) each, ``mask`` bool; returns (rgb, depth)."""
-    return torch.where(mask, rgb, bg_rgb), torch.where(mask, depth, bg_depth)
+    # lerp with a 0/1 weight returns either end exactly, and on the CPU it is about 3x faster
+    # than a where() broadcasting a one-plane mask over the planes.
+    m = mask.to(rgb.dtype)
+    return torch.lerp(bg_rgb, rgb, m), torch.lerp(bg_depth, depth, m)
 
 
 def _fade(t: torch.Tensor) -> torch.Tensor:
@@ -80,12 +83,16 @@ def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torc
 
 
 def _stretch(x: torch.Tensor, generator: torch.Generator, min_span: float) -> torch.Tensor:
-    """Maps each (sample, plane) of ``x`` onto a random sub-range [lo, lo + span] of [0, 1]."""
+    """Maps each (sample, plane) of ``x`` onto a random sub-range [lo, lo + span] of [0, 1], in place."""
     b, c = x.shape[:2]
     span = min_span + (1 - min_span) * torch.rand((b, c, 1, 1), generator=generator)
     lo = torch.rand((b, c, 1, 1), generator=generator) * (1 - span)
+    # amin and amax over (2, 3): ten times faster here than aminmax over flattened planes.
     mn, mx = x.amin(dim=(2, 3), keepdim=True), x.amax(dim=(2, 3), keepdim=True)
-    return lo + span * (x - mn) / (mx - mn + 1e-6)
+    # One multiply-add over the planes: lo + span (x - mn) / (mx - mn) = x * scale + shift.
+    scale = span / (mx - mn + 1e-6)
+    shift = lo - mn * scale
+    return x.mul_(scale).add_(shift)  # in place: x is a fresh product
 
 
 class BackgroundNoise(AugmentationBase2D):
@@ -118,8 +125,15 @@ class BackgroundNoise(AugmentationBase2D):
     ) -> torch.Tensor:
         rgb, depth, mask = unpack(input)
         bg_rgb, bg_depth = self.draw(params, input)
-        rgb, depth = fill(rgb, depth, mask, bg_rgb.clamp(0, 1), bg_depth.clamp(0, 1))
-        return pack(rgb, depth, mask)
+        # Written straight into the packed output (no unpack-fill-pack copies); clamping the
+        # filled planes clamps just the background, the patches' own values being in [0, 1].
+        out = torch.empty_like(input)
+        m = mask.to(input.dtype)
+        torch.lerp(bg_rgb, rgb, m, out=out[:, :3])
+        torch.lerp(bg_depth, depth, m, out=out[:, 3:4])
+        out[:, :4].clamp_(0, 1)
+        out[:, 4:] = input[:, 4:]
+        return out
 
     def fill_batch(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Convenience: fills unpacked patches; returns (rgb, depth)."""
@@ -172,28 +186,41 @@ class FractalNoise(BackgroundNoise):
         if not 0 < min_span <= 1:
             raise ValueError(f"noise.min_span must be in (0, 1], got {min_span}")
         self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
+        self._cached: dict[int, tuple] = {}
+
+    def _weights(self, size: int) -> tuple[list[int], torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Lattice sizes and the octaves' stacked weights for ``size``-pixel patches, built once.
+
+        Returns (cells per octave, W * gain (S, N), Wg * gain (S, N), [Wg | W]^T (2N, S)).
+        """
+        if size not in self._cached:
+            cells = [min(self.base_cells * 2**o, size) for o in range(self.octaves)]
+            Ws, Wgs = zip(*(_axis_weights(size, c) for c in cells))
+            W, Wg = torch.cat(Ws, dim=1), torch.cat(Wgs, dim=1)  # (S, N)
+            gain = torch.cat([torch.full((c + 1,), self.gain**o) for o, c in enumerate(cells)])
+            self._cached[size] = (cells, W * gain, Wg * gain, torch.cat([Wg, W], dim=1).T.contiguous())
+        return self._cached[size]
 
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
-        # All octaves in one pair of matrix products: the lattices sit side by side and each
-        # octave's gain is folded into its interpolation weights.
-        cells = [min(self.base_cells * 2**o, size) for o in range(self.octaves)]
+        # All octaves in one pair of matrix products: the lattices sit side by side (block
+        # diagonal) and each octave's gain is folded into its left-hand weights only.
+        cells, Wl, Wgl, right = self._weights(size)
         theta = [torch.rand((batch, 4, c + 1, c + 1), generator=self.generator) * (2 * math.pi) for c in cells]
         n = sum(c + 1 for c in cells)
-        gx = torch.zeros((batch, 4, n, n))
-        gy = torch.zeros((batch, 4, n, n))
-        Ws, Wgs, gains = [], [], []
+        # The gradients are stored transposed ([x, y]), so that the left-hand products fold the
+        # batch into one GEMM: (W g) gx = ((gx^T) (W g)^T)^T; a bmm broadcasting the small W
+        # over the batch ran at a fifth of the speed.
+        gxT = torch.zeros((batch, 4, n, n))
+        gyT = torch.zeros((batch, 4, n, n))
         at = 0
-        for o, (c, t) in enumerate(zip(cells, theta)):
-            gx[..., at : at + c + 1, at : at + c + 1] = torch.cos(t)
-            gy[..., at : at + c + 1, at : at + c + 1] = torch.sin(t)
-            W, Wg = _axis_weights(size, c)
-            Ws.append(W)
-            Wgs.append(Wg)
-            gains.append(torch.full((c + 1,), self.gain**o))
+        for c, t in zip(cells, theta):
+            gxT[..., at : at + c + 1, at : at + c + 1] = torch.cos(t).mT
+            gyT[..., at : at + c + 1, at : at + c + 1] = torch.sin(t).mT
             at += c + 1
-        W, Wg, gain = torch.cat(Ws, dim=1), torch.cat(Wgs, dim=1), torch.cat(gains)  # (S, N), (S, N), (N,)
-        # Each octave's gain scales its lattice columns in the left-hand weights only, so it applies once.
-        total = ((W * gain) @ gx @ Wg.T + (Wg * gain) @ gy @ W.T) * math.sqrt(2)
+        # (W g) gx Wg^T + (Wg g) gy W^T = [(W g) gx | (Wg g) gy] [Wg | W]^T: the wide product,
+        # which dominates, done once over both terms.
+        left_t = torch.cat([gxT @ Wl.T, gyT @ Wgl.T], dim=-2)  # (B, 4, 2N, S)
+        total = (left_t.mT @ right).mul_(math.sqrt(2))
         return {"values": _stretch(total, self.generator, self.min_span)}
 
     def draw(self, params, x):
@@ -282,10 +309,12 @@ class Shapes(BackgroundNoise):
         if only is not None:
             inside = inside & only[:, None, None, None]
         colour, d = p[f"{prefix}_colour"], depth_of(p[f"{prefix}_depth"])
-        for i in range(inside.shape[1]):
-            m = inside[:, i : i + 1]
-            rgb = torch.where(m, colour[:, i, :, None, None], rgb)
-            depth = torch.where(m, d[:, i, None, None, None], depth)
+        weight = inside.to(rgb.dtype)
+        rgb, depth = rgb.clone(), depth.clone()  # the inputs may be expanded views or the caller's
+        for i in range(inside.shape[1]):  # painter's order: later shapes cover earlier ones
+            m = weight[:, i : i + 1]
+            rgb.lerp_(colour[:, i, :, None, None].expand_as(rgb), m)
+            depth.lerp_(d[:, i, None, None, None].expand_as(depth), m)
         return rgb, depth
 
     def draw(self, params, x):

@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 
 import torch
-from kornia.geometry.transform import warp_affine
+import torch.nn.functional as F
+from kornia.geometry import create_meshgrid
 
 from tripose.geometry.quaternion import quaternion_multiply
 
@@ -36,17 +37,19 @@ def rotate_pose(q: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     return quaternion_multiply(z_quaternion(angle.to(q.dtype)), q)
 
 
-def _affine(angle: torch.Tensor, size: int) -> torch.Tensor:
-    """(B, 2, 3) pixel maps p' = A (p - c) + c with A the 2-D rotation by ``angle`` about the centre.
+def _sampling_grid(angle: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, S, S, 2) normalised source coordinates of a roll by ``angle`` about the patch centre.
 
-    Image x runs right and y down like the camera's x and y, so this A is the upper-left block
-    of Rz(angle): the same convention as :func:`rotate_pose`.
+    An output pixel p comes from A^T (p - c) + c, with A the 2-D rotation by ``angle`` (the
+    upper-left block of Rz(angle), since image x runs right and y down like the camera's: the
+    convention of :func:`rotate_pose`). With corner-aligned normalised coordinates the centre
+    is 0 and both axes share one scale, so the map is A^T itself. Built directly rather than
+    by ``affine_grid``'s batched product, which cost a third of the whole roll.
     """
-    c, s = torch.cos(angle), torch.sin(angle)
-    ctr = (size - 1) / 2
-    row0 = torch.stack([c, -s, ctr - c * ctr + s * ctr], dim=-1)
-    row1 = torch.stack([s, c, ctr - s * ctr - c * ctr], dim=-1)
-    return torch.stack([row0, row1], dim=1).float()
+    base = create_meshgrid(size, size, normalized_coordinates=True)[0]  # (S, S, 2) as (x, y)
+    x, y = base[..., 0], base[..., 1]
+    c, s = torch.cos(angle).float()[:, None, None], torch.sin(angle).float()[:, None, None]
+    return torch.stack([c * x + s * y, c * y - s * x], dim=-1)
 
 
 def rotate_patches(
@@ -71,17 +74,19 @@ def rotate_patches(
     Returns:
         (rgb, depth, mask, normals) rotated; normals None when not given.
     """
-    size = rgb.shape[-1]
-    M = _affine(angle, size)
-    rgb_r = warp_affine(rgb.float(), M, (size, size), mode="bilinear", padding_mode="zeros")
-    # Nearest-neighbour fields in one pass; depth is carried as (1 - depth) so padding means far.
-    fields = [1 - depth.float(), mask.float()] + ([normals.float()] if normals is not None else [])
-    out = warp_affine(torch.cat(fields, dim=1), M, (size, size), mode="nearest", padding_mode="zeros")
-    depth_r = 1 - out[:, :1]
-    mask_r = out[:, 1:2] > 0.5
+    grid = _sampling_grid(angle, rgb.shape[-1])  # one grid for both passes
+    rgb_r = F.grid_sample(rgb.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    # Nearest-neighbour fields in one pass. Depth and mask share a plane, (1 - depth) + 2 mask:
+    # padding (0) then means far background, and depth keeps float32's spacing in [2, 3], 2.4e-7
+    # of the cube (0.1 um in a 40 cm cube).
+    field = (1 - depth.float()).add_(mask, alpha=2)
+    fields = field if normals is None else torch.cat([field, normals.float()], dim=1)
+    out = F.grid_sample(fields, grid, mode="nearest", padding_mode="zeros", align_corners=True)
+    mask_r = out[:, :1] > 1.5
+    depth_r = (1 - out[:, :1]).add_(mask_r, alpha=2)
     normals_r = None
     if normals is not None:
-        n = out[:, 2:5]
+        n = out[:, 1:4]
         c, s = torch.cos(angle)[:, None, None], torch.sin(angle)[:, None, None]
         nx, ny = n[:, 0], n[:, 1]
         normals_r = torch.stack([c * nx - s * ny, s * nx + c * ny, n[:, 2]], dim=1)

@@ -62,7 +62,9 @@ class TripletBatches(IterableDataset):
         roll = self.inplane(self.batch, g) if self.inplane is not None else None
         a, p, k, _, q_a = self.sampler.sample(self.batch, roll)
         tr, db = self.train, self.db
-        rgb_a, depth_a, mask_a = tr.rgb[a].float() / 255, tr.depth[a].float(), tr.mask[a]
+        # index_select copies whole rows; plain indexing went through a per-element kernel (3x slower).
+        rgb_a = torch.index_select(tr.rgb, 0, a).float().div_(255)
+        depth_a, mask_a = torch.index_select(tr.depth, 0, a).float(), torch.index_select(tr.mask, 0, a)
         if roll is not None:  # roll before filling, so the corners it uncovers get background too
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
         if self.background is not None:
@@ -71,14 +73,14 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
-        xa = self.fmt(rgb_a, depth_a)
-        n = len(xa)
-        # One output buffer: the templates' float16 planes are converted while copied in.
-        x = torch.empty((3 * n, *xa.shape[1:]), dtype=torch.float32)
-        x[:n] = xa
+        # One output buffer: the anchors' planes are written straight in, the templates' float16
+        # planes converted while copied in.
+        n = len(a)
+        x = torch.empty((3 * n, *self.db_x.shape[1:]), dtype=torch.float32)
+        self.fmt(rgb_a, depth_a, out=x[:n])
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
         for j, (role, idx) in enumerate((("puller", p), ("pusher", k)), start=1):
-            x[j * n: (j + 1) * n] = self.db_x[idx]
+            x[j * n: (j + 1) * n] = torch.index_select(self.db_x, 0, idx)
             if return_raw:
                 raw.update({f"rgb_{role}": db.rgb[idx].float() / 255, f"depth_{role}": db.depth[idx].float()})
         batch = {

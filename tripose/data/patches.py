@@ -204,7 +204,9 @@ class InputFormat:
         """Whether any channel is computed from depth."""
         return "depth" in self.channels or self.needs_normals
 
-    def __call__(self, rgb: torch.Tensor, depth: torch.Tensor, normals: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(
+        self, rgb: torch.Tensor, depth: torch.Tensor, normals: torch.Tensor | None = None, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Stacks the input planes.
 
         Args:
@@ -212,9 +214,11 @@ class InputFormat:
             depth: (B, 1, S, S) normalised depth in [0, 1].
             normals: optional (B, 3, S, S) precomputed normals of ``depth``; computed when needed
                 and not given.
+            out: optional (B, C, S, S) float32 tensor to write into (e.g. a slice of a batch
+                buffer), which saves stacking the planes and copying the stack.
 
         Returns:
-            (B, C, S, S) float32 input.
+            (B, C, S, S) float32 input (``out`` when given).
         """
         parts = []
         for c in self.channels:
@@ -228,7 +232,15 @@ class InputFormat:
 
                     normals = normals_from_depth(depth, self.cube)
                 parts.append(normals.float())
-        return torch.cat(parts, dim=1)
+        if out is None:
+            return torch.cat(parts, dim=1)
+        at = 0
+        for p in parts:
+            out[:, at : at + p.shape[1]] = p
+            at += p.shape[1]
+        if at != out.shape[1]:
+            raise ValueError(f"out has {out.shape[1]} planes, the channels {list(self.channels)} make {at}")
+        return out
 
 
 def to_input(rgb: torch.Tensor, depth: torch.Tensor, channels: Sequence[str], rgb_norm: str = "patch", cube: float = 0.4) -> torch.Tensor:

@@ -1,0 +1,44 @@
+"""Process-wide settings for the CPU hot loop, applied once by the entry points.
+
+Every training step allocates tensors of tens of MB (a 300-triplet batch of 4 planes is 59 MB,
+and the network's activations are of that order). glibc serves blocks above its mmap threshold
+(at most 32 MB, adjusted dynamically) with fresh ``mmap`` pages and returns them on free, so
+every step pays the kernel's first-touch page faults again: about 17 ms for one 59 MB buffer
+on this 2-core machine, against 1 ms to fill a reused one (measured, docs/benchmarks.md).
+Raising the mmap and trim thresholds keeps freed blocks in the heap for the next step.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+
+# mallopt(3) parameter numbers (malloc.h).
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+
+_applied = False
+
+
+def keep_freed_memory(mmap_threshold: int = 256 << 20, trim_threshold: int = 512 << 20) -> bool:
+    """Makes glibc keep freed blocks up to ``mmap_threshold`` bytes for reuse.
+
+    Up to ``trim_threshold`` bytes of freed memory may stay mapped in the process (resident
+    size grows by at most that). A no-op returning False off Linux/glibc, where the allocator
+    is a different one; idempotent.
+    """
+    global _applied
+    if _applied:
+        return True
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # musl and others have no mallopt
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    # The top pad matters as much as the thresholds: with glibc's 128 kB default the freed
+    # blocks were still unmapped between steps here (59 MB: 12 ms with it, 2.7 ms with 1 MB).
+    settings = ((_M_MMAP_THRESHOLD, mmap_threshold), (_M_TRIM_THRESHOLD, trim_threshold), (_M_TOP_PAD, 1 << 20))
+    _applied = all(mallopt(k, v) == 1 for k, v in settings)
+    return _applied
