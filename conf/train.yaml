@@ -23,4 +23,10 @@ seed: 0
 ckpt_path: null
 # Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
 test_best: true
-retrieval_backend: auto
+# Template matching at evaluation (tripose.retrieval): the paper's 1-NN by default. `refine`
+# averages the top-k same-object rotations near the top-1 (can beat the template grid).
+retrieval:
+  backend: auto   # auto (faiss if installed) | faiss | torch
+  kind: flat      # flat (exact) | ivf | hnsw (approximate, for 10^5+ templates)
+  k: 1
+  refine: false

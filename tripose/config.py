@@ -77,3 +77,21 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"views.distance={v.distance} must exceed half of patch.cube={cfg.patch.cube}")
     if cfg.trainer.max_epochs is not None and cfg.trainer.max_epochs < 1:
         raise ConfigError(f"trainer.max_epochs must be >= 1, got {cfg.trainer.max_epochs}")
+    validate_retrieval(cfg)
+
+
+def validate_retrieval(cfg: DictConfig) -> None:
+    """Checks ``retrieval`` (shared by training and ``tripose.evaluate``)."""
+    from tripose.retrieval.index import KINDS
+
+    r = cfg.get("retrieval")
+    if r is None:
+        raise ConfigError("the config has no retrieval group (retrieval.backend, kind, k, refine)")
+    if r.backend not in ("auto", "faiss", "torch"):
+        raise ConfigError(f"retrieval.backend must be auto, faiss or torch, got {r.backend!r}")
+    if r.kind not in KINDS:
+        raise ConfigError(f"retrieval.kind must be one of {list(KINDS)}, got {r.kind!r}")
+    if int(r.k) < 1:
+        raise ConfigError(f"retrieval.k must be >= 1, got {r.k}")
+    if r.refine and int(r.k) < 2:
+        raise ConfigError("retrieval.refine averages the top-k rotations and needs retrieval.k >= 2")

@@ -86,7 +86,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
     module = TriposeModule(
         net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
         scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
-        names=dm.names, retrieval_backend=cfg.retrieval_backend, symmetries=dm.symmetries,
+        names=dm.names, symmetries=dm.symmetries, retrieval_backend=cfg.retrieval.backend,
+        retrieval_kind=cfg.retrieval.kind, k=cfg.retrieval.k, refine=cfg.retrieval.refine,
     )
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger))

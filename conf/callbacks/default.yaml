@@ -7,3 +7,7 @@ model_checkpoint:
   mode: max
   save_last: true
   save_top_k: 1
+figures:
+  _target_: tripose.lit.callbacks.RetrievalFigures
+  every_n_epochs: 5     # angular-error histogram (and 3-D descriptor scatter) in TensorBoard
+  max_points: 2000

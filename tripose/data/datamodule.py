@@ -127,6 +127,8 @@ class EvalBatches(Dataset):
         return (len(self.s) + self.batch - 1) // self.batch
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if not 0 <= i < len(self):  # also ends plain iteration, which falls back to indexing
+            raise IndexError(f"batch {i} of {len(self)}")
         sl = slice(i * self.batch, (i + 1) * self.batch)
         x = self.fmt(self.s.rgb[sl].float() / 255, self.s.depth[sl].float())
         return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl]}
@@ -206,11 +208,16 @@ class TriposeDataModule(L.LightningDataModule):
         return list(self.objects.names)
 
     def setup(self, stage: str | None = None) -> None:
-        if self.sets is not None:
+        """Prepares the sets: all of them for ``fit`` (or None), only S_db and the test set for
+        ``test`` (evaluation of a trained network renders no training views)."""
+        eval_only = stage == "test"
+        if self.sets is not None and (eval_only or "train" in self.sets):
             return
         has_real = hasattr(self.objects, "real_samples")
         # Real frames are the test set where a source has them: no rendered test set then.
-        names = ("db", "train", "val") if has_real else ("db", "train", "val", "test")
+        names = ("db",) if eval_only else ("db", "train", "val")
+        if not has_real:
+            names += ("test",)
         self.sets, self.cache_hits = build_sets(
             self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
             self.cache_dir, names,
@@ -220,6 +227,8 @@ class TriposeDataModule(L.LightningDataModule):
         if hasattr(self.objects, "symmetries"):
             self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]
         print(summary(self.sets, self.names, self.cache_hits))
+        if eval_only:
+            return
         db, tr = self.sets["db"], self.sets["train"]
         self._sampler = TripletSampler(
             tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed, tr.real, self.p_real
@@ -242,7 +251,8 @@ class TriposeDataModule(L.LightningDataModule):
         tr, te = split_real(real.obj, real.q, db.obj, db.q, self.real_train_fraction, self.seed)
         if len(te) == 0:
             raise ValueError(f"data.real_train_fraction={self.real_train_fraction} leaves no real sample for the test set")
-        self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr)])
+        if "train" in self.sets:
+            self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr)])
         self.sets["test"] = real.subset(te)
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "visib")}
 

@@ -9,7 +9,9 @@ from torch import nn
 
 from tripose.losses.triplet import TripletPairLoss
 from tripose.metrics.pose import retrieval_metrics
+from tripose.metrics.retrieval import AngularAccuracy, ClassificationRate, MeanAngleError
 from tripose.retrieval.index import Index
+from tripose.retrieval.match import match
 
 
 class TriposeModule(L.LightningModule):
@@ -23,6 +25,12 @@ class TriposeModule(L.LightningModule):
         names: object names, for per-object metric keys.
         retrieval_backend: ``auto``, ``faiss`` or ``torch``.
         symmetries: optional per-object (n_o, 4) symmetry quaternions; adds the ``*_sym`` metrics.
+        retrieval_kind: index kind (``flat``, ``ivf``, ``hnsw``; :class:`tripose.retrieval.index.Index`).
+        k, refine: neighbours kept, and whether their rotations refine the top-1's
+            (:func:`tripose.retrieval.match.match`); 1 and False are the paper's 1-NN.
+
+    After each evaluation, ``last_metrics`` holds the metrics and ``last_eval`` the descriptors,
+    objects, rotations and predictions, for callbacks (figures) and entry points.
     """
 
     def __init__(
@@ -34,10 +42,17 @@ class TriposeModule(L.LightningModule):
         names: Sequence[str] = (),
         retrieval_backend: str = "auto",
         symmetries: Sequence[torch.Tensor] | None = None,
+        retrieval_kind: str = "flat",
+        k: int = 1,
+        refine: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"])
         self.symmetries = symmetries
+        self.retrieval_kind, self.k, self.refine = retrieval_kind, k, refine
+        # Overall scalars from torchmetrics (sum states: they reduce across processes).
+        self.metrics = nn.ModuleDict({"cls": ClassificationRate(), "acc": AngularAccuracy(), "err": MeanAngleError()})
+        self.last_eval: dict[str, torch.Tensor] = {}
         self.net, self.loss_fn, self.optimizer_factory, self.scheduler_factory = net, loss, optimizer, scheduler
         self.names, self.retrieval_backend = list(names), retrieval_backend
         self._eval: dict[int, list[dict[str, torch.Tensor]]] = {}
@@ -80,12 +95,18 @@ class TriposeModule(L.LightningModule):
         if 0 not in cat or 1 not in cat:
             return
         db, qs = cat[0], cat[1]
-        _, idx = Index(db["f"], self.retrieval_backend).search(qs["f"], k=1)
-        nn_i = idx[:, 0]
-        m = retrieval_metrics(
-            db["obj"][nn_i], db["q"][nn_i], qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries
-        )
+        res = match(Index(db["f"], self.retrieval_backend, self.retrieval_kind), db["obj"], db["q"], qs["f"], self.k, self.refine)
+        m = retrieval_metrics(res.obj, res.q, qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries)
+        for metric in self.metrics.values():
+            metric.reset()
+            metric.update(res.obj, res.q, qs["obj"], qs["q"])
+        # The torchmetrics values are the overall ones (equal to retrieval_metrics' in one process).
+        m[f"{prefix}/classification"] = float(self.metrics["cls"].compute())
+        m.update({f"{prefix}/{k}": float(v) for k, v in self.metrics["acc"].compute().items()})
+        m[f"{prefix}/mean_angle_err"] = float(self.metrics["err"].compute())
         self.last_metrics = m
+        self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,
+                          "distance": res.distance}
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False)
         if prefix == "val" and not self.trainer.sanity_checking:

@@ -1,5 +1,7 @@
-"""k-NN index over template descriptors: faiss (flat L2) with a torch fallback."""
+"""k-NN index over template descriptors: faiss (flat, IVF or HNSW) with a torch fallback."""
 from __future__ import annotations
+
+import math
 
 import torch
 
@@ -10,27 +12,62 @@ try:
 except ImportError:  # faiss-cpu is a dependency, but the index still works without it
     HAVE_FAISS = False
 
+#: Index kinds: exact search, and two approximate ones for large template sets.
+KINDS = ("flat", "ivf", "hnsw")
+
 
 class Index:
-    """Exact squared-L2 nearest neighbours.
+    """Squared-L2 nearest neighbours over template descriptors.
+
+    ``flat`` is exact. ``ivf`` (inverted lists over a k-means coarse quantiser, ``nprobe`` lists
+    searched) and ``hnsw`` (a navigable small-world graph, ``ef_search`` candidates) trade a
+    little recall for speed on 10^5-10^6 templates; both need faiss.
 
     Args:
         descriptors: (N, D) template descriptors.
         backend: ``auto`` (faiss when installed), ``faiss`` or ``torch``.
+        kind: one of :data:`KINDS`.
+        nlist: IVF lists (default about 4 sqrt(N)).
+        nprobe: IVF lists searched per query.
+        hnsw_m: HNSW neighbours per node.
+        ef_search: HNSW search breadth.
+        seed: k-means seed for IVF training.
     """
 
-    def __init__(self, descriptors: torch.Tensor, backend: str = "auto") -> None:
+    def __init__(
+        self, descriptors: torch.Tensor, backend: str = "auto", kind: str = "flat", nlist: int | None = None,
+        nprobe: int = 16, hnsw_m: int = 32, ef_search: int = 128, seed: int = 0,
+    ) -> None:
         if descriptors.ndim != 2 or len(descriptors) == 0:
             raise ValueError(f"Index needs (N, D) descriptors with N >= 1, got {tuple(descriptors.shape)}")
         if backend not in ("auto", "faiss", "torch"):
             raise ValueError(f"retrieval backend must be auto, faiss or torch, got {backend!r}")
+        if kind not in KINDS:
+            raise ValueError(f"retrieval index kind must be one of {KINDS}, got {kind!r}")
         if backend == "faiss" and not HAVE_FAISS:
             raise ImportError("retrieval backend 'faiss' requested but faiss is not installed (pip install faiss-cpu)")
+        if kind != "flat" and (backend == "torch" or not HAVE_FAISS):
+            raise ValueError(f"retrieval index kind {kind!r} needs the faiss backend (pip install faiss-cpu)")
         self.backend = "faiss" if backend in ("auto", "faiss") and HAVE_FAISS else "torch"
+        self.kind = kind
         self.db = descriptors.detach().float().cpu().contiguous()
-        if self.backend == "faiss":
-            self._index = faiss.IndexFlatL2(self.db.shape[1])
-            self._index.add(self.db.numpy())
+        n, d = self.db.shape
+        if self.backend == "torch":
+            return
+        x = self.db.numpy()
+        if kind == "flat":
+            self._index = faiss.IndexFlatL2(d)
+        elif kind == "hnsw":
+            self._index = faiss.IndexHNSWFlat(d, hnsw_m)
+            self._index.hnsw.efSearch = ef_search
+        else:
+            # k-means wants ~39+ points per list; fewer lists on small sets rather than a warning.
+            lists = max(1, min(nlist or int(4 * math.sqrt(n)), n // 39 or 1))
+            self._index = faiss.IndexIVFFlat(faiss.IndexFlatL2(d), d, lists)
+            self._index.cp.seed = seed
+            self._index.train(x)
+            self._index.nprobe = min(nprobe, lists)
+        self._index.add(x)
 
     def __len__(self) -> int:
         return len(self.db)
@@ -43,15 +80,19 @@ class Index:
             k: neighbours per query (clipped to the index size).
 
         Returns:
-            (distances (Q, k) squared L2, indices (Q, k) int64), nearest first.
+            (distances (Q, k) squared L2, indices (Q, k) int64), nearest first. An approximate
+            index may return fewer than k hits for a query; those slots hold index -1, distance inf.
         """
         q = queries.detach().float().cpu().contiguous()
         if q.ndim != 2 or q.shape[1] != self.db.shape[1]:
             raise ValueError(f"queries must be (Q, {self.db.shape[1]}), got {tuple(q.shape)}")
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
         k = min(k, len(self.db))
         if self.backend == "faiss":
             d, i = self._index.search(q.numpy(), k)
-            return torch.from_numpy(d), torch.from_numpy(i).long()
+            d, i = torch.from_numpy(d), torch.from_numpy(i).long()
+            return torch.where(i < 0, torch.inf, d), i
         d = torch.cdist(q, self.db).pow(2)
         d, i = torch.topk(d, k, dim=1, largest=False)
         return d, i

@@ -1,0 +1,105 @@
+"""tripose.evaluate on a real trained run (made by the CLI in a subprocess), and its bad inputs."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT, SHARED_DATA, TINY_REAL
+from tripose.evaluate import main as evaluate_main
+from tripose.run_dir import RunDirError, compose_run, merge_overrides
+
+TINY_TOY = ["data.num_objects=2", "data.test_per_object=6", *TINY_REAL]
+
+
+def train_cli(run_dir: Path, cache: Path, overrides: list[str]) -> Path:
+    """``python -m tripose.train`` as a user runs it, into ``run_dir``."""
+    cmd = [sys.executable, "-m", "tripose.train", *overrides, f"paths.cache_dir={cache}", f"hydra.run.dir={run_dir}"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    base = tmp_path_factory.mktemp("evaluate")
+    return train_cli(base / "run", base / "cache", TINY_TOY), base / "cache"
+
+
+def test_merge_overrides_replaces_keys_and_groups():
+    old = ["data=linemod", "data.root=/a", "patch.channels=[rgb]", "+experiment=demo"]
+    assert merge_overrides(old, ["data=toy", "patch.size=32"]) == ["patch.channels=[rgb]", "+experiment=demo", "data=toy", "patch.size=32"]
+    assert merge_overrides(old, ["data.root=/b"]) == ["data=linemod", "patch.channels=[rgb]", "+experiment=demo", "data.root=/b"]
+
+
+def test_evaluate_reproduces_the_training_runs_test_metrics(trained, tmp_path):
+    run, cache = trained
+    out = tmp_path / "eval"
+    m = evaluate_main([f"run_dir={run}", f"out={out}", f"paths.cache_dir={cache}"])
+    train_m = json.loads((run / "metrics.json").read_text())
+    for k in ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/n", "test/obj_toy1/acc_20"):
+        assert m[k] == pytest.approx(train_m[k], abs=1e-9), k
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["test/n"] == 12
+    for name in ("per_object.csv", "confusion.csv", "confusion.png", "angle_error_histogram.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "confusion.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = (out / "per_object.csv").read_text().splitlines()
+    assert rows[0].startswith("object,n,classification") and rows[-1].startswith("all,12,")
+    conf = [list(map(int, r.split(","))) for r in (out / "confusion.csv").read_text().split()]
+    assert sum(map(sum, conf)) == 12 and sum(conf[i][i] for i in range(2)) == round(12 * m["test/classification"])
+
+
+def test_evaluate_with_refinement_and_default_output_folder(trained):
+    run, cache = trained
+    m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "retrieval.k=4", "retrieval.refine=true", "ckpt=last"])
+    assert (run / "eval" / "toy" / "metrics.json").is_file()
+    assert 0 <= m["test/acc_20"] <= 1 and m["test/n"] == 12
+
+
+def test_bad_run_dirs_and_checkpoints(trained, tmp_path):
+    run, cache = trained
+    with pytest.raises(RunDirError, match="does not exist"):
+        evaluate_main([f"run_dir={tmp_path / 'nope'}"])
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(RunDirError, match="no checkpoint"):
+        evaluate_main([f"run_dir={empty}"])
+    (empty / "checkpoints").mkdir()
+    (empty / "checkpoints" / "last.ckpt").write_bytes((run / "checkpoints" / "last.ckpt").read_bytes())
+    with pytest.raises(RunDirError, match="overrides.yaml is missing"):
+        evaluate_main([f"run_dir={empty}"])
+    with pytest.raises(RunDirError, match="input planes"):
+        evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "patch.channels=[rgb]", f"out={tmp_path / 'x'}"])
+    with pytest.raises(RunDirError, match="descriptor length"):
+        evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "model.descriptor_dim=8", f"out={tmp_path / 'x'}"])
+    truncated = tmp_path / "trunc.ckpt"
+    truncated.write_bytes((run / "checkpoints" / "last.ckpt").read_bytes()[:5000])
+    with pytest.raises(RunDirError, match="cannot read checkpoint"):
+        evaluate_main([f"run_dir={run}", f"ckpt={truncated}", f"paths.cache_dir={cache}", f"out={tmp_path / 'x'}"])
+    with pytest.raises(SystemExit, match="run_dir"):
+        evaluate_main(["retrieval.k=3"])
+    assert not (tmp_path / "x" / "metrics.json").exists()  # nothing half-written on errors
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "tripose.evaluate", f"run_dir={tmp_path}"], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode != 0 and "Traceback" not in out.stderr and "has no checkpoint" in out.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (SHARED_DATA / "lmo").is_dir(), reason="../shared/data/lmo not present")
+def test_evaluate_a_toy_trained_colour_run_on_real_lmo_frames(tmp_path):
+    """Another data root: a colour-only toy run evaluated on every real crop of two LM-O objects."""
+    run = train_cli(tmp_path / "run", tmp_path / "cache", [*TINY_TOY, "patch.channels=[rgb]"])
+    m = evaluate_main([
+        f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "data=linemod", f"data.root={SHARED_DATA / 'lmo'}",
+        "data.obj_ids=[1,5]", "data.real_train_fraction=0",
+    ])
+    assert m["test/n"] > 20 and 0 <= m["test/classification"] <= 1
+    assert (run / "eval" / "linemod" / "confusion.png").is_file()
+    cfg = compose_run(run, ["data=linemod", f"data.root={SHARED_DATA / 'lmo'}"])
+    assert cfg.patch.size == 32 and list(cfg.patch.channels) == ["rgb"]  # the run's own patch settings

@@ -1,0 +1,119 @@
+"""Evaluation entry point: a trained run on any data.
+
+``python -m tripose.evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]``
+
+The run's config is composed again with the overrides on top (``data=linemod data.root=...``,
+``data.real_train_fraction=0`` to test on every real crop of a new root, ``retrieval.k=5
+retrieval.refine=true``), its templates and test set prepared (cached), the checkpoint's weights
+loaded (``weights_only``), and into ``out`` (default ``<run>/eval/<data.name>``) go:
+``metrics.json`` (DESIGN.md's format), ``per_object.csv``, ``confusion.csv`` / ``confusion.png``
+and ``angle_error_histogram.png``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from tripose.config import ConfigError, validate
+from tripose.data.datamodule import EvalBatches
+from tripose.metrics.pose import THRESHOLDS_DEG, retrieval_metrics
+from tripose.metrics.retrieval import AngularAccuracy
+from tripose.plots import angle_error_histogram, confusion_matrix, save_png
+from tripose.retrieval.embed import embed
+from tripose.retrieval.index import Index
+from tripose.retrieval.match import match
+from tripose.run_dir import RunDirError, compose_run, find_checkpoint, load_network
+from tripose.runtime import keep_freed_memory
+from tripose.train import build_datamodule, format_table, write_json_atomic
+
+#: Keys of this command (everything else is a config override).
+OWN_KEYS = ("run_dir", "ckpt", "out")
+
+
+def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
+    """Splits ``key=value`` arguments into this command's keys and config overrides."""
+    own, overrides = {}, []
+    for a in argv:
+        if "=" not in a:
+            raise SystemExit(f"tripose.evaluate: arguments are key=value, got {a!r} (e.g. run_dir=outputs/demo)")
+        k, v = a.split("=", 1)
+        if k in OWN_KEYS:
+            own[k] = v
+        else:
+            overrides.append(a)
+    if "run_dir" not in own:
+        raise SystemExit("tripose.evaluate: run_dir=<trained run directory> is required")
+    return own, overrides
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
+    cols = ["n", "classification", *[f"acc_{t}" for t in THRESHOLDS_DEG], "mean_angle_err"]
+    if f"{prefix}/acc_20_sym" in metrics:
+        cols += ["acc_20_sym", "mean_angle_err_sym"]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["object", *cols])
+    for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
+        if f"{p}/n" in metrics:
+            w.writerow([label, *(f"{metrics.get(f'{p}/{c}', float('nan')):.6g}" for c in cols)])
+    return buf.getvalue()
+
+
+def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict[str, float]:
+    """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs."""
+    validate(cfg)
+    keep_freed_memory()
+    t0 = time.perf_counter()
+    dm = build_datamodule(cfg)
+    dm.setup("test")
+    net = load_network(cfg, ckpt)
+    bf16 = str(cfg.trainer.get("precision", "")).startswith("bf16") and cfg.trainer.get("accelerator") == "cpu"
+    db, test = dm.sets["db"], dm.sets["test"]
+    f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
+    r = cfg.retrieval
+    res = match(Index(f_db, r.backend, r.kind), db.obj, db.q, f_q, int(r.k), bool(r.refine))
+    metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
+    metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
+    write_json_atomic(out_dir / "metrics.json", metrics)
+    _write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
+    m, fig = confusion_matrix(res.obj, test.obj, dm.names)
+    save_png(fig, out_dir / "confusion.png")
+    _write_text_atomic(out_dir / "confusion.csv", "\n".join(",".join(map(str, row)) for row in m) + "\n")
+    acc = AngularAccuracy()
+    acc.update(res.obj, res.q, test.obj, test.q)
+    save_png(angle_error_histogram(*acc.histogram(), f"{cfg.data.name}: {len(test)} queries"), out_dir / "angle_error_histogram.png")
+    print(format_table(metrics, dm.names))
+    print(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> dict[str, float]:
+    own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
+    run_dir = Path(own["run_dir"])
+    ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
+    probe = compose_run(run_dir, overrides)
+    out_dir = Path(own.get("out") or run_dir / "eval" / str(probe.data.name))
+    cfg = compose_run(run_dir, overrides, output_dir=out_dir)
+    return evaluate(cfg, ckpt, out_dir)
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except (RunDirError, ConfigError) as e:  # bad input: one clear line, no traceback
+        raise SystemExit(f"tripose.evaluate: {e}") from None

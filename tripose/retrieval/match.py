@@ -1,0 +1,88 @@
+"""Matching queries to templates: k nearest neighbours, and an optional rotation refinement.
+
+1-NN (the paper) answers with the nearest template's object and pose, so its rotation error
+can never fall below the template spacing. With ``refine``, the rotation is instead the
+distance-weighted average of the top-k neighbours that show the top-1's object at a pose near
+the top-1's; that interpolates between grid poses. Neighbours far from the top-1's pose (the
+other side of a symmetric object, say) are left out, since averaging across them gives a pose
+that none of them supports.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from tripose.geometry.quaternion import quaternion_angle
+from tripose.retrieval.index import Index
+
+
+@dataclass(frozen=True)
+class Matches:
+    """Per query: the answer and its k alternatives.
+
+    Attributes:
+        obj: (Q,) predicted object index (the top-1's).
+        q: (Q, 4) predicted rotation (w, x, y, z): the top-1's, or the refined average.
+        distance: (Q,) squared descriptor distance to the top-1 (lower = more confident).
+        neighbours: (Q, k) template indices, nearest first.
+        distances: (Q, k) their squared distances.
+    """
+
+    obj: torch.Tensor
+    q: torch.Tensor
+    distance: torch.Tensor
+    neighbours: torch.Tensor
+    distances: torch.Tensor
+
+
+def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Weighted mean rotation (Markley et al. 2007): the top eigenvector of sum_i w_i q_i q_i^T.
+
+    Sign-free (q and -q are the same rotation), unlike a plain weighted sum.
+
+    Args:
+        q: (Q, k, 4) unit quaternions.
+        w: (Q, k) non-negative weights (rows with all zeros are not allowed).
+
+    Returns:
+        (Q, 4) unit quaternions with w >= 0.
+    """
+    M = torch.einsum("qk,qki,qkj->qij", w.double(), q.double(), q.double())
+    _, vecs = torch.linalg.eigh(M)  # ascending eigenvalues
+    mean = vecs[..., -1]
+    return torch.where(mean[:, :1] < 0, -mean, mean).to(q.dtype)
+
+
+def match(
+    index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor, k: int = 1,
+    refine: bool = False, refine_max_deg: float = 25.0,
+) -> Matches:
+    """Matches query descriptors against the templates.
+
+    Args:
+        index: the templates' descriptors (N of them).
+        db_obj: (N,) template objects; db_q: (N, 4) template rotations.
+        queries: (Q, D) query descriptors.
+        k: neighbours kept (and averaged over, with ``refine``).
+        refine: average the rotations of the top-1's object among the top-k, weighted by inverse
+            descriptor distance, keeping neighbours within ``refine_max_deg`` of the top-1's pose.
+
+    Returns:
+        :class:`Matches`.
+    """
+    d, i = index.search(queries, k=k)
+    valid = i >= 0
+    i_safe = i.clamp(min=0)
+    obj, q = db_obj[i_safe[:, 0]], db_q[i_safe[:, 0]]
+    if refine and i.shape[1] > 1:
+        nq = db_q[i_safe]  # (Q, k, 4)
+        near = quaternion_angle(nq, q[:, None, :].expand_as(nq)) <= torch.deg2rad(torch.tensor(refine_max_deg))
+        keep = valid & (db_obj[i_safe] == obj[:, None]) & near
+        keep[:, 0] = True  # the top-1 always counts
+        # Inverse L2 distance, floored so that an exact hit does not take all the weight of its neighbours
+        # unless it is far closer than they are.
+        l2 = d.clamp(min=0).sqrt()
+        w = keep / (l2 + 1e-3 * l2[:, :1] + 1e-12)
+        q = average_quaternions(nq, w)
+    return Matches(obj=obj, q=q, distance=d[:, 0], neighbours=i, distances=d)

@@ -1,0 +1,180 @@
+"""A trained run directory: its config, its checkpoints, and its network rebuilt from them.
+
+A run directory (``outputs/.../<run>``) holds ``.hydra/overrides.yaml`` (the command line that
+made it), ``checkpoints/{last,epoch_NNN}.ckpt`` and ``metrics.json``. The config is composed
+again from the overrides, with new ones on top (``data=linemod data.root=...`` to evaluate on
+other data), rather than read back from ``.hydra/config.yaml``: keys added since the run then
+get their defaults. Checkpoints are read with ``weights_only=True`` (tensors and plain values,
+never pickled code); the configs are trusted input, since ``_target_`` entries name code to run.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf, open_dict
+from torch import nn
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+ROOT = CONF_DIR.parent
+
+
+class RunDirError(ValueError):
+    """A run directory that is missing, incomplete or does not fit the config."""
+
+
+def read_overrides(run_dir: str | Path) -> list[str]:
+    """The command-line overrides a run was started with."""
+    p = Path(run_dir) / ".hydra" / "overrides.yaml"
+    if not Path(run_dir).is_dir():
+        raise RunDirError(f"run_dir {run_dir} does not exist")
+    if not p.is_file():
+        raise RunDirError(f"{run_dir} is not a tripose run directory: {p} is missing (it is written by tripose.train)")
+    try:
+        out = yaml.safe_load(p.read_text()) or []
+    except yaml.YAMLError as e:
+        raise RunDirError(f"{p} is not valid YAML: {e}") from None
+    if not isinstance(out, list) or not all(isinstance(o, str) for o in out):
+        raise RunDirError(f"{p} should be a list of override strings")
+    return out
+
+
+def _key(override: str) -> str:
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def merge_overrides(old: list[str], new: list[str]) -> list[str]:
+    """``old`` overrides with ``new`` on top: a new ``k=v`` replaces the old ``k``; a new group
+    choice (``data=linemod``) also drops the old keys inside that group (``data.root=...``)."""
+    new_keys = {_key(o) for o in new}
+    kept = []
+    for o in old:
+        k = _key(o)
+        if k in new_keys or any(k.startswith(n + ".") for n in new_keys):
+            continue
+        kept.append(o)
+    return kept + list(new)
+
+
+#: Top-level keys that describe this machine and this invocation, not the trained model: always
+#: taken from the current composition, never from the run's saved config.
+_LOCAL_KEYS = ("paths", "hydra", "callbacks", "logger", "task_name")
+
+
+def _drop(cfg: DictConfig, keys: set[str]) -> None:
+    """Removes dotted ``keys`` (and subtrees) from ``cfg`` in place, where present."""
+    for k in keys:
+        parent, _, leaf = k.rpartition(".")
+        node = OmegaConf.select(cfg, parent) if parent else cfg
+        if isinstance(node, DictConfig) and leaf in node:
+            del node[leaf]
+
+
+def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str | Path | None = None) -> DictConfig:
+    """The run's training config with ``overrides`` on top, resolved, Hydra's runtime values pinned.
+
+    The run's saved ``.hydra/config.yaml`` wins over today's defaults (a preset or a default
+    may have changed since the run was trained: the network must see patches as it did then),
+    except for the keys that ``overrides`` set (a group choice such as ``data=linemod`` replaces
+    the saved ``data`` subtree) and this machine's ``paths``/logging keys. Keys that did not
+    exist when the run was made get today's defaults.
+
+    Args:
+        run_dir: the trained run.
+        overrides: extra ``key=value`` / ``group=option`` overrides.
+        output_dir: value for ``paths.output_dir`` (default: the run directory).
+    """
+    run_dir = Path(run_dir)
+    overrides = list(overrides)
+    merged = merge_overrides(read_overrides(run_dir), overrides)
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name="train", overrides=merged, return_hydra_config=True)
+    finally:
+        GlobalHydra.instance().clear()
+    OmegaConf.set_struct(cfg, False)
+    saved_path = run_dir / ".hydra" / "config.yaml"
+    if saved_path.is_file():
+        saved = OmegaConf.load(saved_path)
+        _drop(saved, {_key(o) for o in overrides} | set(_LOCAL_KEYS))
+        cfg = OmegaConf.merge(cfg, saved)
+    with open_dict(cfg):
+        cfg.paths.root_dir = str(ROOT)
+        cfg.paths.output_dir = str(output_dir or run_dir)
+        if "hydra" in cfg:
+            del cfg["hydra"]
+    import tripose.config  # noqa: F401  (registers the resolvers)
+
+    OmegaConf.resolve(cfg)
+    return cfg
+
+
+def find_checkpoint(run_dir: str | Path, which: str = "best") -> Path:
+    """``best`` (the monitored metric's best, as the checkpoint callback recorded it), ``last``,
+    or a path to a ``.ckpt`` file."""
+    if not Path(run_dir).is_dir():
+        raise RunDirError(f"run_dir {run_dir} does not exist")
+    ckpts = Path(run_dir) / "checkpoints"
+    if which not in ("best", "last"):
+        p = Path(which)
+        if not p.is_file():
+            raise RunDirError(f"checkpoint {p} does not exist")
+        return p
+    last = ckpts / "last.ckpt"
+    if which == "best":
+        epochs = sorted(ckpts.glob("epoch_*.ckpt"))
+        if last.is_file():  # the callback's record names the best file (maybe under another root)
+            state = _load(last).get("callbacks", {})
+            for k, v in state.items():
+                if k.startswith("ModelCheckpoint") and isinstance(v, dict) and v.get("best_model_path"):
+                    cand = ckpts / Path(v["best_model_path"]).name
+                    if cand.is_file():
+                        return cand
+        if len(epochs) == 1:
+            return epochs[0]
+    if last.is_file():
+        return last
+    raise RunDirError(f"{run_dir} has no checkpoint: {ckpts} holds no last.ckpt or epoch_*.ckpt")
+
+
+def _load(path: Path) -> dict:
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated, not a checkpoint, or holding pickled code
+        raise RunDirError(f"cannot read checkpoint {path}: {type(e).__name__}: {e}") from None
+
+
+def load_network(cfg: DictConfig, ckpt: str | Path) -> nn.Module:
+    """The descriptor network of ``cfg.model`` with the checkpoint's weights, in eval mode.
+
+    Raises:
+        RunDirError: the checkpoint is unreadable, or its tensors do not fit ``cfg.model``
+            (another channel set or descriptor length); the message names the mismatch.
+    """
+    ckpt = Path(ckpt)
+    state = _load(ckpt)
+    weights = state.get("state_dict") if isinstance(state, dict) else None
+    if not isinstance(weights, dict):
+        raise RunDirError(f"{ckpt} has no state_dict: not a Lightning checkpoint of tripose")
+    net_w = {k[len("net."):]: v for k, v in weights.items() if k.startswith("net.")}
+    if not net_w:
+        raise RunDirError(f"{ckpt} holds no descriptor network weights (no 'net.' keys)")
+    net = instantiate(cfg.model)
+    want = net.state_dict()
+    for k, v in want.items():
+        if k not in net_w:
+            raise RunDirError(f"{ckpt} was saved from another model (missing {k}); check model=...")
+        if tuple(net_w[k].shape) != tuple(v.shape):
+            hint = ""
+            if k == next(iter(want)):  # the first layer's input planes
+                hint = f" (the checkpoint takes {net_w[k].shape[1]} input planes, patch.channels={list(cfg.patch.channels)} make {v.shape[1]})"
+            elif k == list(want)[-1] or k == list(want)[-2]:
+                hint = f" (descriptor length: checkpoint {net_w[k].shape[0]}, model.descriptor_dim={cfg.model.descriptor_dim})"
+            raise RunDirError(f"{ckpt} does not fit the config: {k} is {tuple(net_w[k].shape)}, the model needs {tuple(v.shape)}{hint}")
+    net.load_state_dict({k: net_w[k] for k in want})
+    return net.eval()
