@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import hydra
+import numpy as np
 import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig
@@ -54,6 +55,17 @@ def write_json_atomic(path: Path, data: dict) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
         json.dump(data, f, indent=2, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def write_descriptors(path: Path, ev: dict) -> None:
+    """The test queries' descriptors, objects, rotations and predictions (``tripose.report``
+    draws the paper's 3-D descriptor scatter from them); written atomically."""
+    qs = ev["queries"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+    with os.fdopen(fd, "wb") as f:
+        np.savez(f, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy())
     os.replace(tmp, path)
 
 
@@ -103,6 +115,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "train/steps": float(trainer.global_step),
     })
     write_json_atomic(out_dir / "metrics.json", metrics)
+    if module.last_eval:
+        write_descriptors(out_dir / "test_descriptors.npz", module.last_eval)
     print(format_table(metrics, dm.names))
     print(f"metrics: {out_dir / 'metrics.json'}")
     return metrics

@@ -1,0 +1,18 @@
+# @package _global_
+# Paper, test (d): input channels depth / normals / depth + normals (no colour).
+# `python -m tripose.train +experiment=test_d -m`.
+defaults:
+  - override /noise: fractal
+task_name: test_d
+trainer:
+  max_epochs: 15
+hydra:
+  sweeper:
+    params:
+      patch.channels: "[depth],[normals],[depth,normals]"
+  sweep:
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [experiment, data.root, paths.cache_dir, hydra.sweep.dir, trainer.max_epochs, data.steps_per_epoch]
