@@ -6,3 +6,14 @@ Loss with Dynamic Margin" (IROS 2017), extending Wohlhart & Lepetit (CVPR 2015).
 from __future__ import annotations
 
 __version__ = "0.1.0"
+
+__all__ = ["Predictor", "__version__"]
+
+
+def __getattr__(name: str):
+    # Lazy: ``import tripose`` stays light; ``from tripose import Predictor`` loads torch & co.
+    if name == "Predictor":
+        from tripose.predictor import Predictor
+
+        return Predictor
+    raise AttributeError(f"module 'tripose' has no attribute {name!r}")

@@ -208,15 +208,16 @@ class TriposeDataModule(L.LightningDataModule):
         return list(self.objects.names)
 
     def setup(self, stage: str | None = None) -> None:
-        """Prepares the sets: all of them for ``fit`` (or None), only S_db and the test set for
-        ``test`` (evaluation of a trained network renders no training views)."""
-        eval_only = stage == "test"
+        """Prepares the sets: all of them for ``fit`` (or None); S_db and the test set for
+        ``test`` (evaluating a trained network renders no training views); S_db alone for
+        ``predict`` (the templates a :class:`tripose.predictor.Predictor` matches against)."""
+        eval_only = stage in ("test", "predict")
         if self.sets is not None and (eval_only or "train" in self.sets):
             return
-        has_real = hasattr(self.objects, "real_samples")
+        has_real = hasattr(self.objects, "real_samples") and stage != "predict"
         # Real frames are the test set where a source has them: no rendered test set then.
         names = ("db",) if eval_only else ("db", "train", "val")
-        if not has_real:
+        if not has_real and stage != "predict":
             names += ("test",)
         self.sets, self.cache_hits = build_sets(
             self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,

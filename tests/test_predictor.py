@@ -1,0 +1,105 @@
+"""Predictor round trips on rendered images of a real trained run, its CLI, and its bad inputs."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT
+from tests.test_evaluate import TINY_TOY, train_cli
+from tripose import Predictor
+from tripose.geometry.camera import LINEMOD_K
+from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle_np, quaternion_to_matrix
+from tripose.render.renderer import Renderer
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("predictor")
+    rgbd = train_cli(base / "rgbd", base / "cache", TINY_TOY)
+    rgb = train_cli(base / "rgb", base / "cache", [*TINY_TOY, "patch.channels=[rgb]"])
+    return rgbd, rgb, base / "cache"
+
+
+def _scene(p: Predictor, template: int, offset=(0.06, -0.04)):
+    """A 640x480 image of the object of a template, at that template's rotation, off the optical axis."""
+    from tripose.data.toy import ToyObjects
+
+    obj = int(p.db.obj[template])
+    R_on_axis = quaternion_to_matrix(p.db.q[template].double().numpy())
+    X = np.array([offset[0], offset[1], 0.6])
+    from tripose.geometry.camera import ray_to_axis_rotation
+
+    R = ray_to_axis_rotation(X).T @ R_on_axis  # seen off-axis as the template sees it on-axis
+    with Renderer(640, 480) as r:
+        r.set_mesh(ToyObjects(2, seed=0).meshes()[obj])
+        view = r.render(LINEMOD_K, R, X)
+    ys, xs = np.nonzero(view.mask)
+    bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+    return view, bbox, obj, R, X
+
+
+@pytest.mark.parametrize("with_depth", [True, False])
+def test_round_trip_recovers_object_rotation_and_translation(runs, with_depth):
+    rgbd, rgb, cache = runs
+    p = Predictor.from_run(rgbd if with_depth else rgb, overrides=[f"paths.cache_dir={cache}"])
+    for template in (3, len(p.db) - 5):
+        view, bbox, obj, R, X = _scene(p, template)
+        out = p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth if with_depth else None)
+        assert out.obj == obj and out.name == f"toy{obj}"
+        err = np.degrees(quaternion_angle_np(np.array(out.quaternion), matrix_to_quaternion(R)))
+        assert err < 10.0, err  # the template spacing at db_level 0 is far coarser
+        assert np.allclose(np.array(out.R), quaternion_to_matrix(np.array(out.quaternion)), atol=1e-6)
+        # Depth: the surface plus the template's offset; box only: the template's metric extent.
+        assert np.linalg.norm(np.array(out.t) - X) < (0.01 if with_depth else 0.05), (out.t, X)
+        assert out.distance >= 0 and len(out.alternatives) >= 1
+
+
+def test_several_detections_at_once(runs):
+    rgbd, _, cache = runs
+    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, obj, _, _ = _scene(p, 3)
+    outs = p.predict(view.rgb, LINEMOD_K, bbox=[bbox, bbox], depth=view.depth)
+    assert isinstance(outs, list) and len(outs) == 2 and outs[0].to_dict() == outs[1].to_dict()
+
+
+def test_bad_inputs_name_the_problem(runs):
+    rgbd, rgb, cache = runs
+    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, _, _, _ = _scene(p, 3)
+    with pytest.raises(ValueError, match="not inside the 640x480 image"):
+        p.predict(view.rgb, LINEMOD_K, bbox=[600, 400, 80, 90], depth=view.depth)
+    with pytest.raises(ValueError, match="principal point"):
+        p.predict(view.rgb[:200, :300], LINEMOD_K, bbox=[10, 10, 20, 20], depth=view.depth[:200, :300])
+    with pytest.raises(ValueError, match="need a depth image"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox)
+    with pytest.raises(ValueError, match="depth is"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth[:100])
+    with pytest.raises(ValueError, match="bbox=.*or a center"):
+        p.predict(view.rgb, LINEMOD_K, depth=view.depth)
+    q = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    with pytest.raises(ValueError, match="cannot estimate the distance"):
+        q.predict(view.rgb, LINEMOD_K, center=[320, 240])
+
+
+def test_cli_prints_json(runs, tmp_path):
+    rgbd, _, cache = runs
+    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, obj, _, _ = _scene(p, 3)
+    cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
+    K = LINEMOD_K
+    cmd = [sys.executable, "-m", "tripose.predict", f"run_dir={rgbd}", f"image={tmp_path / 'rgb.png'}",
+           f"depth={tmp_path / 'depth.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]", f"bbox={bbox}"]
+    # The run's cache lives elsewhere: point the composed config at it through the environment-free
+    # route, a run-dir override file is not needed since templates are re-rendered if missing.
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout)
+    assert res["obj"] == obj and len(res["quaternion"]) == 4 and len(res["t"]) == 3
+    bad = subprocess.run([*cmd[:-1], "bbox=[630,470,50,50]"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "not inside" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,94 @@
+"""Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
+
+``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
+bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]``
+
+``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``camera`` is a BOP
+``camera.json`` (fx, fy, cx, cy, depth_scale); a depth PNG's values times ``depth_scale`` are
+metres (BOP's camera.json gives it in millimetres per unit, which is read as such).
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k")
+
+
+def parse(argv: list[str]) -> dict:
+    """``key=value`` arguments, values read as YAML (lists, numbers)."""
+    out = {}
+    for a in argv:
+        if "=" not in a:
+            raise SystemExit(f"tripose.predict: arguments are key=value, got {a!r}")
+        k, v = a.split("=", 1)
+        if k not in KEYS:
+            raise SystemExit(f"tripose.predict: unknown key {k!r}; keys: {', '.join(KEYS)}")
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt") else v
+    for req in ("run_dir", "image"):
+        if req not in out:
+            raise SystemExit(f"tripose.predict: {req}=... is required")
+    if "K" not in out and "camera" not in out:
+        raise SystemExit("tripose.predict: give the intrinsics, K=[fx,fy,cx,cy] or camera=<BOP camera.json>")
+    if "bbox" not in out and "center" not in out:
+        raise SystemExit("tripose.predict: give bbox=[x,y,w,h] (or center=[u,v] with a depth image)")
+    return out
+
+
+def read_image(path: str, what: str, flags: int) -> np.ndarray:
+    img = cv2.imread(path, flags)
+    if img is None:
+        raise SystemExit(f"tripose.predict: cannot read {what} {path} (missing or not an image)")
+    return img
+
+
+def intrinsics(args: dict) -> tuple[np.ndarray, float]:
+    """(K, depth scale in metres per unit) from ``K=`` or a BOP ``camera=`` file."""
+    scale = 0.001
+    if "camera" in args:
+        try:
+            cam = json.loads(Path(args["camera"]).read_text())
+            K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]], np.float64)
+            scale = float(cam.get("depth_scale", 1.0)) * 0.001  # BOP: depth unit in mm
+        except (OSError, ValueError, KeyError) as e:
+            raise SystemExit(f"tripose.predict: cannot read camera {args['camera']}: {e}") from None
+    if "K" in args:
+        k = args["K"]
+        if not (isinstance(k, list) and len(k) == 4):
+            raise SystemExit(f"tripose.predict: K must be [fx, fy, cx, cy], got {k!r}")
+        K = np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1]], np.float64)
+    return K, float(args.get("depth_scale", scale))
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    K, scale = intrinsics(args)
+    rgb = cv2.cvtColor(read_image(args["image"], "image", cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    depth = None
+    if "depth" in args:
+        depth = read_image(args["depth"], "depth image", cv2.IMREAD_UNCHANGED)
+        if depth.ndim != 2:
+            raise SystemExit(f"tripose.predict: depth image {args['depth']} must have one channel, got {depth.shape}")
+        depth = depth.astype(np.float32) * scale
+    from tripose.predictor import Predictor
+    from tripose.run_dir import RunDirError
+
+    try:
+        with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args.get("k", 5)))
+            out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
+    except (RunDirError, ValueError) as e:
+        raise SystemExit(f"tripose.predict: {e}") from None
+    res = [o.to_dict() for o in (out if isinstance(out, list) else [out])]
+    print(json.dumps(res if isinstance(out, list) else res[0], indent=2))
+    return res
+
+
+if __name__ == "__main__":
+    main()

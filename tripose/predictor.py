@@ -1,0 +1,279 @@
+"""Predictor: object identity and full 6D pose of detections in a user's image, from a trained run.
+
+    from tripose import Predictor
+    p = Predictor.from_run("outputs/demo")
+    out = p.predict(rgb, K, bbox=[x, y, w, h], depth=depth_m)   # one detection -> Prediction
+
+A detection is a box or a centre pixel. The object's 3-D centre is estimated along the ray
+through that pixel: from the measured depth there (surface depth plus the matched template's
+depth offset from the centre to that surface point), or without depth from the box size and the
+matched template's metric extent. Each detection is matched twice: once at a first distance
+guess, once at the refined centre. The patch is cut after the virtual rotation ``Rc`` that puts
+the centre on the optical axis (as the templates see their object), so the rotation in the
+image is ``Rc^T R_template``.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from tripose.data.patches import InputFormat, extract
+from tripose.data.sets import SampleSet
+from tripose.geometry.camera import ray_to_axis_rotation
+from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
+from tripose.render.renderer import View
+from tripose.retrieval.embed import embed
+from tripose.retrieval.index import Index
+from tripose.retrieval.match import Matches, match
+
+
+@dataclass
+class Prediction:
+    """One detection's answer.
+
+    Attributes:
+        obj: object index; name: its name.
+        quaternion: (w, x, y, z), object to camera (OpenCV camera frame).
+        R: (3, 3) rotation matrix of ``quaternion``; t: (3,) object centre in the camera, metres.
+        distance: squared descriptor distance to the best template (lower = more confident).
+        alternatives: the other top-k answers, each a dict with obj, name, quaternion, distance.
+    """
+
+    obj: int
+    name: str
+    quaternion: list[float]
+    R: list[list[float]]
+    t: list[float]
+    distance: float
+    alternatives: list[dict] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        return {"obj": self.obj, "name": self.name, "quaternion": self.quaternion, "R": self.R, "t": self.t,
+                "distance": self.distance, "alternatives": self.alternatives}
+
+
+def template_boxes(db: SampleSet, cube: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each template's object box, in metres at the object centre's depth (a patch pixel spans
+    cube / S there): (N,) extent (the box's larger side) and (N, 2) offset of the box centre
+    from the object centre's projection (the patch centre), x right and y down."""
+    m = db.mask[:, 0]
+    s = m.shape[-1]
+    idx = torch.arange(s)
+
+    def bounds(a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # (N, S) occupancy -> lo, hi
+        return torch.where(a, idx, s).amin(1), torch.where(a, idx, -1).amax(1)
+
+    (y0, y1), (x0, x1) = bounds(m.any(dim=2)), bounds(m.any(dim=1))
+    empty = x1 < 0
+    extent = torch.maximum(x1 - x0 + 1, y1 - y0 + 1).clamp(min=1).float() * cube / s
+    centre = torch.stack([(x0 + x1).float() / 2, (y0 + y1).float() / 2], 1) - (s - 1) / 2
+    offset = torch.where(empty[:, None], torch.zeros(()), centre * cube / s)
+    return extent, offset
+
+
+class Predictor:
+    """Matches image patches against a trained run's templates.
+
+    Args:
+        net: the descriptor network (eval mode).
+        fmt: the run's input format (channels, colour normalisation, cube).
+        db: the template set S_db (patches, objects, rotations).
+        names: object names, by index.
+        size: patch side in pixels.
+        k: answers kept per detection (the best and k - 1 alternatives).
+        refine: refine the rotation from the top-k neighbours (:func:`tripose.retrieval.match.match`).
+        bf16: CPU bfloat16 autocast, as the run was trained.
+        backend, kind: the retrieval index (:class:`tripose.retrieval.index.Index`).
+    """
+
+    def __init__(
+        self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
+        refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat",
+    ) -> None:
+        self.net, self.fmt, self.db, self.names, self.size = net.eval(), fmt, db, list(names), size
+        self.k, self.refine, self.bf16 = max(1, k), refine, bf16
+        self.cube = fmt.cube
+        x = [fmt(db.rgb[i: i + 512].float() / 255, db.depth[i: i + 512].float()) for i in range(0, len(db), 512)]
+        self.index = Index(embed(self.net, x, bf16), backend, kind)
+        self.extents, self.box_offset = template_boxes(db, self.cube)
+        # Depth offset from the object's centre to its surface at the patch's centre pixel, per template.
+        s = size // 2
+        centre_depth = db.depth[:, 0, s - 1: s + 1, s - 1: s + 1].float().mean(dim=(1, 2))
+        self.surface_offset = torch.where(centre_depth < 1.0, (centre_depth - 0.5) * self.cube, torch.zeros(()))
+
+    @classmethod
+    def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
+                 refine: bool = False) -> "Predictor":
+        """Loads a run (config, checkpoint weights) and prepares its templates (cached renders)."""
+        from tripose.run_dir import compose_run, find_checkpoint, load_network
+        from tripose.train import build_datamodule
+
+        ckpt_path = find_checkpoint(run_dir, ckpt)
+        cfg = compose_run(run_dir, list(overrides))
+        dm = build_datamodule(cfg)
+        dm.setup("predict")
+        bf16 = str(cfg.trainer.get("precision", "")).startswith("bf16") and cfg.trainer.get("accelerator") == "cpu"
+        return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, bf16,
+                   cfg.retrieval.backend, cfg.retrieval.kind)
+
+    # --- batched core -------------------------------------------------------------------------
+    def describe(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, S, S) network inputs -> (B, D) descriptors."""
+        return embed(self.net, [x[i: i + 512] for i in range(0, len(x), 512)], self.bf16)
+
+    def match_inputs(self, x: torch.Tensor, k: int | None = None) -> Matches:
+        """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame."""
+        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine)
+
+    # --- images -------------------------------------------------------------------------------
+    def _check(self, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise ValueError(f"rgb must be an (H, W, 3) image, got shape {rgb.shape}")
+        if rgb.dtype != np.uint8:
+            raise ValueError(f"rgb must be uint8 (0..255, RGB order), got {rgb.dtype}")
+        K = np.asarray(K, np.float64)
+        if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ValueError(f"K must be a (3, 3) intrinsic matrix with positive focal lengths, got {K.tolist()}")
+        h, w = rgb.shape[:2]
+        if not (0 < K[0, 2] < w and 0 < K[1, 2] < h):
+            raise ValueError(f"K's principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {w}x{h} image: "
+                             "the image is not the size K was calibrated for")
+        if depth is not None:
+            depth = np.asarray(depth, np.float32)
+            if depth.shape != (h, w):
+                raise ValueError(f"depth is {depth.shape[::-1][:2]} but the image is {w}x{h}")
+            if not np.isfinite(depth).all() or (depth < 0).any():
+                depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
+        if self.fmt.needs_depth and depth is None:
+            raise ValueError(f"the run's channels {list(self.fmt.channels)} need a depth image")
+        return K, depth
+
+    def _cut(self, view: View, X: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+        Rc = ray_to_axis_rotation(X)
+        p = extract(view, X, self.cube, self.size, rotate=Rc)
+        x = self.fmt(torch.from_numpy(p.rgb)[None], torch.from_numpy(p.depth)[None])
+        return x, Rc
+
+    def predict(
+        self, rgb: np.ndarray, K: np.ndarray, bbox: Sequence[float] | Sequence[Sequence[float]] | None = None,
+        center: Sequence[float] | Sequence[Sequence[float]] | None = None, depth: np.ndarray | None = None,
+    ) -> Prediction | list[Prediction]:
+        """Identity and 6D pose of one detection, or of each of several.
+
+        Args:
+            rgb: (H, W, 3) uint8 image, RGB order.
+            K: (3, 3) intrinsics of that image.
+            bbox: [x, y, w, h] in pixels, or a list of them.
+            center: [u, v] object centre pixel(s), instead of or besides ``bbox``.
+            depth: optional (H, W) depth in metres (0 = missing); needed when the run uses depth.
+
+        Returns:
+            A :class:`Prediction` for one detection, a list for a list.
+        """
+        K, depth = self._check(rgb, K, depth)
+        h, w = rgb.shape[:2]
+        many = (bbox is not None and len(bbox) > 0 and isinstance(bbox[0], (list, tuple, np.ndarray))) or (
+            center is not None and len(center) > 0 and isinstance(center[0], (list, tuple, np.ndarray)))
+        boxes = list(bbox) if many and bbox is not None else ([bbox] if bbox is not None else None)
+        centres = list(center) if many and center is not None else ([center] if center is not None else None)
+        n = len(boxes) if boxes is not None else len(centres) if centres is not None else 0
+        if n == 0:
+            raise ValueError("predict needs a bbox=[x, y, w, h] or a center=[u, v] per detection")
+        if boxes is not None and centres is not None and len(boxes) != len(centres):
+            raise ValueError(f"{len(boxes)} boxes but {len(centres)} centres")
+        view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
+                    mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
+        out = [self._one(view, K, None if boxes is None else boxes[i], None if centres is None else centres[i], depth)
+               for i in range(n)]
+        return out if many else out[0]
+
+    def _one(self, view: View, K: np.ndarray, box, centre, depth) -> Prediction:
+        h, w = view.rgb.shape[:2]
+        if box is not None:
+            x, y, bw, bh = (float(v) for v in box)
+            if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
+                raise ValueError(f"bbox {list(box)} is not inside the {w}x{h} image (x, y, w, h in pixels)")
+        if centre is not None:
+            u, v = (float(c) for c in centre)
+            if not (0 <= u < w and 0 <= v < h):
+                raise ValueError(f"center {list(centre)} is outside the {w}x{h} image")
+        else:
+            u, v = x + bw / 2, y + bh / 2
+        Kinv = np.linalg.inv(K)
+        u_box, v_box = (x + bw / 2, y + bh / 2) if box is not None else (u, v)
+        extent_px = max(bw, bh) if box is not None else None
+
+        def surface(u: float, v: float) -> float | None:
+            if depth is None:
+                return None
+            r = max(2, int(0.1 * min(bw, bh))) if box is not None else 3
+            win = depth[max(0, int(v) - r): int(v) + r + 1, max(0, int(u) - r): int(u) + r + 1]
+            win = win[win > 0]
+            return float(np.median(win)) if win.size else None
+
+        z_s = surface(u, v)
+        if z_s is None and box is None:
+            raise ValueError(f"no valid depth around center ({u:.0f}, {v:.0f}) and no bbox: cannot estimate the distance")
+        # First guess: the surface plus the templates' median centre-to-surface depth, or the
+        # median template extent seen at the box size.
+        ray = Kinv @ np.array([u, v, 1.0])
+        if z_s is not None:
+            z = z_s - float(self.surface_offset.median())
+        else:
+            # A box alone says little about the distance of an unknown object: try the extents
+            # of small to large templates and start from the most confident match.
+            qs = torch.tensor([0.1, 0.3, 0.5, 0.7, 0.9], dtype=self.extents.dtype)
+            zs = (K[0, 0] * torch.quantile(self.extents, qs) / extent_px).tolist()
+            xin = torch.cat([self._cut(view, ray * zc)[0] for zc in zs])
+            z = zs[int(self.match_inputs(xin, 1).distance.argmin())]
+        X = ray * z
+        answer = None
+        for _ in range(4):
+            xin, Rc = self._cut(view, X)
+            m = match(self.index, self.db.obj, self.db.q, self.describe(xin), self.k, self.refine)
+            best = int(m.neighbours[0, 0])
+            if box is not None and centre is None:
+                # The box centre is not the object centre's projection: shift by the matched
+                # template's offset between the two (metres at the centre plane).
+                z_ref = max(z, 1e-3)
+                u = u_box - K[0, 0] * float(self.box_offset[best, 0]) / z_ref
+                v = v_box - K[1, 1] * float(self.box_offset[best, 1]) / z_ref
+            z_s = surface(u, v)
+            if z_s is not None:
+                z_new = z_s - float(self.surface_offset[best])
+            else:
+                z_new = K[0, 0] * float(self.extents[best]) / extent_px
+            X_new = (Kinv @ np.array([u, v, 1.0])) * z_new
+            if answer is None or float(m.distance[0]) < answer[0]:
+                # The most confident cut wins, with the centre its match refined.
+                answer = (float(m.distance[0]), m, Rc, X_new)
+            done = np.linalg.norm(X_new - X) < 1e-3
+            X, z = X_new, z_new
+            if done:
+                break
+        _, m, Rc, X = answer
+        return self._prediction(m, Rc, X)
+
+    def _prediction(self, m: Matches, Rc: np.ndarray, X: np.ndarray) -> Prediction:
+        def in_image(q: torch.Tensor) -> tuple[list[float], np.ndarray]:
+            R = Rc.T @ quaternion_to_matrix(q.double().numpy())
+            return matrix_to_quaternion(R).tolist(), R
+
+        q, R = in_image(m.q[0])
+        obj = int(m.obj[0])
+        alts, seen = [], {(obj, int(m.neighbours[0, 0]))}
+        for j in range(1, m.neighbours.shape[1]):
+            t_idx = int(m.neighbours[0, j])
+            if t_idx < 0 or (int(self.db.obj[t_idx]), t_idx) in seen:
+                continue
+            qa, _ = in_image(self.db.q[t_idx])
+            o = int(self.db.obj[t_idx])
+            alts.append({"obj": o, "name": self.names[o], "quaternion": qa, "distance": float(m.distances[0, j])})
+        return Prediction(obj=obj, name=self.names[obj], quaternion=q, R=R.tolist(), t=[float(c) for c in X],
+                          distance=float(m.distance[0]), alternatives=alts)
