@@ -103,3 +103,17 @@ def test_evaluate_a_toy_trained_colour_run_on_real_lmo_frames(tmp_path):
     assert (run / "eval" / "linemod" / "confusion.png").is_file()
     cfg = compose_run(run, ["data=linemod", f"data.root={SHARED_DATA / 'lmo'}"])
     assert cfg.patch.size == 32 and list(cfg.patch.channels) == ["rgb"]  # the run's own patch settings
+
+
+def test_training_logs_the_test_figures_to_tensorboard(trained):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run, _ = trained
+    tags = set()
+    for ev in {p.parent for p in (run / "tensorboard").rglob("events.out.tfevents*")}:
+        acc = EventAccumulator(str(ev))
+        acc.Reload()
+        tags |= set(acc.Tags().get("images", []))
+    assert "test/angle_error_histogram" in tags
+    # 32-D descriptors: the embedding projector's files instead of a 3-D scatter.
+    assert list((run / "tensorboard").rglob("projector_config.pbtxt"))

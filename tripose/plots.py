@@ -9,13 +9,18 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
+from matplotlib import colormaps
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")  # headless: figures go to files and TensorBoard, never to a window
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+# Figures are built with the object API, not pyplot: no GUI backend is needed (headless
+# machines) and none is switched under a notebook user's feet.
+
+
+def _subplots(figsize: tuple[float, float], **kw) -> tuple[Figure, object]:
+    fig = Figure(figsize=figsize, dpi=100)
+    return fig, fig.add_subplot(**kw)
 
 
 def angle_error_histogram(edges: torch.Tensor, counts: torch.Tensor, title: str = "", thresholds=(10, 20, 40)) -> Figure:
@@ -24,7 +29,7 @@ def angle_error_histogram(edges: torch.Tensor, counts: torch.Tensor, title: str 
     Args:
         edges: (n+1,) bin edges in degrees; counts: (n,) queries per bin.
     """
-    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=100)
+    fig, ax = _subplots((6, 3.2))
     e, c = np.asarray(edges, dtype=float), np.asarray(counts, dtype=float)
     total = max(c.sum(), 1.0)
     ax.bar(e[:-1], c / total, width=np.diff(e), align="edge", color="#4878d0", edgecolor="white")
@@ -40,10 +45,9 @@ def descriptor_scatter(f: torch.Tensor, obj: torch.Tensor, names: Sequence[str] 
     """3-D scatter of (N, 3) descriptors coloured by object (the paper's Fig. 5)."""
     if f.shape[1] != 3:
         raise ValueError(f"descriptor_scatter needs 3-D descriptors, got {f.shape[1]}-D")
-    fig = plt.figure(figsize=(5, 5), dpi=100)
-    ax = fig.add_subplot(projection="3d")
+    fig, ax = _subplots((5, 5), projection="3d")
     f, obj = np.asarray(f, dtype=float), np.asarray(obj)
-    cmap = plt.get_cmap("tab20")
+    cmap = colormaps["tab20"]
     for o in np.unique(obj):
         sel = obj == o
         label = names[o] if names is not None and o < len(names) else str(o)
@@ -63,7 +67,7 @@ def confusion_matrix(pred: torch.Tensor, gt: torch.Tensor, names: Sequence[str])
     rows = m.sum(1, keepdims=True)
     frac = np.divide(m, rows, out=np.zeros_like(m, dtype=float), where=rows > 0)
     size = max(4.0, 0.45 * n + 2)
-    fig, ax = plt.subplots(figsize=(size, size), dpi=100)
+    fig, ax = _subplots((size, size))
     ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
     ax.set(xticks=range(n), yticks=range(n), xlabel="predicted", ylabel="true", title="classification (row-normalised)")
     ax.set_xticklabels(names, rotation=60, ha="right", fontsize=8)
@@ -80,7 +84,7 @@ def confusion_matrix(pred: torch.Tensor, gt: torch.Tensor, names: Sequence[str])
 
 def curves(series: Mapping[str, Sequence[tuple[int, float]]], ylabel: str, title: str = "") -> Figure:
     """One line per configuration: (epoch, value) points, e.g. classification rate per epoch."""
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+    fig, ax = _subplots((6, 3.5))
     for label, pts in series.items():
         if pts:
             x, y = zip(*pts)
@@ -94,7 +98,7 @@ def curves(series: Mapping[str, Sequence[tuple[int, float]]], ylabel: str, title
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Writes ``fig`` to ``path`` through a temporary file and a rename; closes the figure."""
+    """Writes ``fig`` to ``path`` through a temporary file and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
@@ -103,7 +107,6 @@ def save_png(fig: Figure, path: str | Path) -> Path:
         fig.savefig(tmp, format="png")
         os.replace(tmp, path)
     finally:
-        plt.close(fig)
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path

@@ -1,0 +1,28 @@
+"""notebooks/demo.ipynb runs end to end (small size) in a real Jupyter kernel."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from tests.conftest import ROOT
+
+
+@pytest.mark.slow
+def test_demo_notebook_executes(tmp_path, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    monkeypatch.setenv("TRIPOSE_NOTEBOOK_SMALL", "1")
+    monkeypatch.setenv("TRIPOSE_NOTEBOOK_RUN", str(tmp_path / "run"))
+    monkeypatch.setenv("TRIPOSE_NOTEBOOK_CACHE", str(tmp_path / "cache"))
+    nb = nbformat.read(ROOT / "notebooks" / "demo.ipynb", as_version=4)
+    nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
+                            resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    assert "rotation error" in text and "classification" in text
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(images) >= 3  # histogram, confusion matrix, the predicted pose
+    assert (tmp_path / "run" / "eval" / "toy" / "metrics.json").is_file()
+    assert os.environ["TRIPOSE_NOTEBOOK_SMALL"] == "1"
