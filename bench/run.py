@@ -9,6 +9,7 @@ from pathlib import Path
 import torch
 
 from bench import batch_generation
+from tripose.io import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,13 +27,6 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def main() -> None:
     sections, results = [], {"machine": machine()}
     for channels in (("rgb", "depth"), ("rgb", "depth", "normals"), ("rgb",)):
@@ -43,7 +37,7 @@ def main() -> None:
     verdict = "met" if frac <= 0.15 else "NOT met"
     parts = batch_generation.stages()
     results["batch_generation_stages"] = parts
-    write_atomic(ROOT / "bench" / "results" / "batch_generation.json", json.dumps(results, indent=2))
+    write_text_atomic(ROOT / "bench" / "results" / "batch_generation.json", json.dumps(results, indent=2))
     sections.insert(0, f"Target (issue 3): fractal batch generation for 300 triplets <= 15% of a step. Measured "
                        f"{100 * frac:.1f}% for `[rgb, depth]`: {verdict}. Each figure is the median of 20 calls "
                        "alternating with training steps, so both see the same machine (this VM drifts by 20-30%).")
@@ -53,7 +47,7 @@ def main() -> None:
         ["# Benchmarks", f"Written by `make bench` (medians of 20 repeats after two warm-up calls; the process keeps freed memory for reuse as training does, `tripose/runtime.py`). Machine: {results['machine']}.",
          "## Online batch generation vs a training step", *sections]
     )
-    write_atomic(ROOT / "docs" / "benchmarks.md", doc + "\n")
+    write_text_atomic(ROOT / "docs" / "benchmarks.md", doc + "\n")
     print(doc)
 
 

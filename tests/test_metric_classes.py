@@ -7,7 +7,11 @@ import pytest
 import torch
 
 from tripose.metrics.pose import retrieval_metrics
-from tripose.metrics.retrieval import AngularAccuracy, ClassificationRate, MeanAngleError
+from tripose.metrics.retrieval import (
+    AngularAccuracy,
+    ClassificationRate,
+    MeanAngleError,
+)
 
 
 def _z(deg: float) -> torch.Tensor:

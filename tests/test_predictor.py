@@ -13,7 +13,11 @@ from tests.conftest import ROOT
 from tests.test_evaluate import TINY_TOY, train_cli
 from tripose import Predictor
 from tripose.geometry.camera import LINEMOD_K
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle_np, quaternion_to_matrix
+from tripose.geometry.quaternion import (
+    matrix_to_quaternion,
+    quaternion_angle_np,
+    quaternion_to_matrix,
+)
 from tripose.render.renderer import Renderer
 
 

@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from tests.conftest import ROOT, TINY_REAL
-from tripose.report import build, find_jobs, main as report_main
+from tripose.report import build, find_jobs
+from tripose.report import main as report_main
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from omegaconf import DictConfig
 
 from tripose.config import ConfigError, validate
 from tripose.data.datamodule import EvalBatches
+from tripose.io import write_json_atomic, write_text_atomic
 from tripose.metrics.pose import THRESHOLDS_DEG, retrieval_metrics
 from tripose.metrics.retrieval import AngularAccuracy
 from tripose.plots import angle_error_histogram, confusion_matrix, save_png
@@ -31,7 +30,7 @@ from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
 from tripose.run_dir import RunDirError, compose_run, find_checkpoint, load_network
 from tripose.runtime import keep_freed_memory
-from tripose.train import build_datamodule, format_table, write_json_atomic
+from tripose.train import build_datamodule, format_table
 
 #: Keys of this command (everything else is a config override).
 OWN_KEYS = ("run_dir", "ckpt", "out")
@@ -51,14 +50,6 @@ def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     if "run_dir" not in own:
         raise SystemExit("tripose.evaluate: run_dir=<trained run directory> is required")
     return own, overrides
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
@@ -90,10 +81,10 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict[str, float]:
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
     write_json_atomic(out_dir / "metrics.json", metrics)
-    _write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
+    write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
     m, fig = confusion_matrix(res.obj, test.obj, dm.names)
     save_png(fig, out_dir / "confusion.png")
-    _write_text_atomic(out_dir / "confusion.csv", "\n".join(",".join(map(str, row)) for row in m) + "\n")
+    write_text_atomic(out_dir / "confusion.csv", "\n".join(",".join(map(str, row)) for row in m) + "\n")
     acc = AngularAccuracy()
     acc.update(res.obj, res.q, test.obj, test.q)
     save_png(angle_error_histogram(*acc.histogram(), f"{cfg.data.name}: {len(test)} queries"), out_dir / "angle_error_histogram.png")

@@ -4,8 +4,6 @@ save it (:func:`save_png` writes atomically).
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -13,6 +11,8 @@ import numpy as np
 import torch
 from matplotlib import colormaps
 from matplotlib.figure import Figure
+
+from tripose.io import atomic_path
 
 # Figures are built with the object API, not pyplot: no GUI backend is needed (headless
 # machines) and none is switched under a notebook user's feet.
@@ -98,15 +98,7 @@ def curves(series: Mapping[str, Sequence[tuple[int, float]]], ylabel: str, title
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Writes ``fig`` to ``path`` through a temporary file and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
+    """Writes ``fig`` to ``path`` atomically (:func:`tripose.io.atomic_path`)."""
+    with atomic_path(path, ".png") as tmp:
         fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return Path(path)

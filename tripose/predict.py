@@ -85,9 +85,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
             out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
-    res = [o.to_dict() for o in (out if isinstance(out, list) else [out])]
-    print(json.dumps(res if isinstance(out, list) else res[0], indent=2))
+    res = [_rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
+    print(json.dumps(res if isinstance(out, list) else res[0]))
     return res
+
+
+def _rounded(x, digits: int = 6):
+    """Floats rounded for printing (1e-6 is a micrometre, or a millionth of a rotation's entry)."""
+    if isinstance(x, float):
+        return round(x, digits)
+    if isinstance(x, dict):
+        return {k: _rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_rounded(v, digits) for v in x]
+    return x
 
 
 if __name__ == "__main__":

@@ -6,8 +6,6 @@ depth (dark = near) and normals (x, y, z mapped to RGB) side by side.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -18,6 +16,7 @@ from omegaconf import DictConfig
 
 from tripose.config import validate
 from tripose.data.normals import normals_from_depth
+from tripose.io import atomic_path
 
 
 def _cell(rgb: torch.Tensor, depth: torch.Tensor, cube: float) -> np.ndarray:
@@ -39,14 +38,10 @@ def triplet_grid(batch: dict[str, torch.Tensor], raw: dict[str, torch.Tensor], c
 
 
 def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
-    """Writes an RGB image via a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    if not cv2.imwrite(tmp, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
-        os.unlink(tmp)
-        raise OSError(f"could not write {path}")
-    os.replace(tmp, path)
+    """Writes an RGB image atomically."""
+    with atomic_path(path, ".png") as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"could not write {path}")
 
 
 def run(cfg: DictConfig, batches: int = 3, count: int = 8) -> list[Path]:

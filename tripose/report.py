@@ -11,15 +11,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from tripose.io import write_text_atomic
 from tripose.plots import curves, descriptor_scatter, save_png
 
 COLUMNS = (("classification", "classification"), ("acc_10", "10°"), ("acc_20", "20°"), ("acc_40", "40°"),
@@ -95,13 +94,6 @@ def table(jobs: list[Job], prefix: str = "test") -> str:
     return "\n".join(rows)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def build(root: Path, out: Path | None = None) -> Path:
     """Writes the report of the sweep under ``root``; returns the path of report.md."""
     root = Path(root)
@@ -131,7 +123,7 @@ def build(root: Path, out: Path | None = None) -> Path:
     if scatters:
         lines += ["## 3-D test descriptors, coloured by object", "", " ".join(scatters), ""]
     report = out / "report.md"
-    _write_atomic(report, "\n".join(lines))
+    write_text_atomic(report, "\n".join(lines))
     print(table(jobs))
     print(f"report: {report}")
     return report

@@ -1,16 +1,13 @@
 """Training entry point: ``python -m tripose.train [+experiment=NAME] [overrides]``."""
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import hydra
-import numpy as np
 import lightning as L
+import numpy as np
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
@@ -18,7 +15,8 @@ from tripose.augment.inplane import InplaneJitter
 from tripose.config import validate
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
-from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec
+from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
+from tripose.io import atomic_path, write_json_atomic
 from tripose.lit.module import TriposeModule
 from tripose.runtime import keep_freed_memory
 
@@ -49,24 +47,12 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
     )
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Writes ``data`` as JSON via a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
-
-
 def write_descriptors(path: Path, ev: dict) -> None:
     """The test queries' descriptors, objects, rotations and predictions (``tripose.report``
     draws the paper's 3-D descriptor scatter from them); written atomically."""
     qs = ev["queries"]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    with os.fdopen(fd, "wb") as f:
-        np.savez(f, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy())
-    os.replace(tmp, path)
+    with atomic_path(path, ".npz") as tmp:
+        np.savez(tmp, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy())
 
 
 def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:

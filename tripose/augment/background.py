@@ -14,7 +14,6 @@ import math
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from kornia.augmentation import AugmentationBase2D
 
 

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tripose.io import atomic_path
 
 #: Bump when the way sets are rendered or stored changes, so old caches are not reused.
 CACHE_VERSION = 1
@@ -35,15 +35,8 @@ def _jsonable(x: Any) -> Any:
 
 def save_atomic(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
     """Writes ``arrays`` to ``path`` (.npz) atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, ".tmp") as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
 
 
 def load_or_build(

@@ -16,7 +16,16 @@ from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
-from tripose.data.sets import EvalSpec, PatchSpec, SampleSet, ViewSpec, build_real, build_sets, split_real, summary
+from tripose.data.sets import (
+    EvalSpec,
+    PatchSpec,
+    SampleSet,
+    ViewSpec,
+    build_real,
+    build_sets,
+    split_real,
+    summary,
+)
 from tripose.data.triplets import TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
 

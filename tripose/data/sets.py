@@ -20,7 +20,11 @@ from tripose.data.patches import extract
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
-from tripose.geometry.sampling import hemisphere_viewpoints, inplane_angles, random_hemisphere_viewpoints
+from tripose.geometry.sampling import (
+    hemisphere_viewpoints,
+    inplane_angles,
+    random_hemisphere_viewpoints,
+)
 
 
 @dataclass(frozen=True)

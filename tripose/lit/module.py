@@ -9,7 +9,11 @@ from torch import nn
 
 from tripose.losses.triplet import TripletPairLoss
 from tripose.metrics.pose import retrieval_metrics
-from tripose.metrics.retrieval import AngularAccuracy, ClassificationRate, MeanAngleError
+from tripose.metrics.retrieval import (
+    AngularAccuracy,
+    ClassificationRate,
+    MeanAngleError,
+)
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
 
