@@ -86,7 +86,9 @@ def write_bop(
             v = r.render_many(meshes[i], LINEMOD_K, [(R, t)])[0]
             rgb[v.mask], depth[v.mask] = v.rgb[v.mask], v.depth[v.mask]
             scene_gt[str(f)].append({"obj_id": i + 1, "cam_R_m2c": R.reshape(-1).tolist(), "cam_t_m2c": (t * 1000).tolist()})
-            scene_info[str(f)].append({"visib_fract": 1.0, "bbox_obj": [0, 0, 1, 1], "bbox_visib": [0, 0, 1, 1]})
+            ys, xs = np.nonzero(v.mask)
+            box = [int(xs.min()), int(ys.min()), int(np.ptp(xs) + 1), int(np.ptp(ys) + 1)]  # one object a frame
+            scene_info[str(f)].append({"visib_fract": 1.0, "bbox_obj": box, "bbox_visib": box})
             gt.append((f, i + 1, R, t))
         scene_cam[str(f)] = {"cam_K": LINEMOD_K.reshape(-1).tolist(), "depth_scale": 1.0}
         cv2.imwrite(str(scene / "rgb" / f"{f:06d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import ROOT, SHARED_DATA, TINY_REAL
@@ -117,3 +118,30 @@ def test_training_logs_the_test_figures_to_tensorboard(trained):
     assert "test/angle_error_histogram" in tags
     # 32-D descriptors: the embedding projector's files instead of a 3-D scatter.
     assert list((run / "tensorboard").rglob("projector_config.pbtxt"))
+
+
+def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path):
+    """A colour+depth run trained on a rendered BOP fixture, exported in the BOP19 CSV format."""
+    from tests.bop_fixture import write_bop
+
+    root = tmp_path / "bop"
+    root.mkdir()
+    gt = write_bop(root, num_objects=2, frames=8)["gt"]
+    run = train_cli(tmp_path / "run", tmp_path / "cache", [
+        "data=linemod", f"data.root={root}", "data.min_visib=0.5", *TINY_REAL, "data.real_train_fraction=0.5"])
+    m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop"])
+    csv_path = run / "eval" / "linemod" / "tripose_bop-test.csv"
+    lines = csv_path.read_text().splitlines()
+    assert lines[0] == "scene_id,im_id,obj_id,score,R,t,time"
+    assert len(lines) - 1 == m["test/n"] == m["export/bop_rows"] and m["test/n"] >= 2
+    truth = {(f, o): (R, t) for f, o, R, t in gt}
+    for line in lines[1:]:
+        scene, im, obj, score, R, t, dt = line.split(",")
+        R = np.array(R.split(), float).reshape(3, 3)
+        t = np.array(t.split(), float)
+        assert int(scene) == 1 and 0 < float(score) <= 1 and float(dt) > 0
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-5) and np.linalg.det(R) > 0
+        _, t_true = truth[(int(im), int(obj))]
+        # Depth frames: the surface depth plus the matched template's offset, at the model origin,
+        # in mm. A 3-step model matches loosely, so within the objects' radius (~5 cm), not better.
+        assert np.linalg.norm(t - t_true * 1000) < 50, (t, t_true * 1000)

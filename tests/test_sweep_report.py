@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from tests.conftest import ROOT, TINY_REAL
+from tests.conftest import TINY_REAL
 from tripose.report import build, find_jobs
 from tripose.report import main as report_main
 
@@ -16,10 +16,12 @@ def sweep(tmp_path_factory):
     base = tmp_path_factory.mktemp("sweep")
     cmd = [sys.executable, "-m", "tripose.train", "-m", "+experiment=test_b", "model.descriptor_dim=3",
            "data.num_objects=2", *[o for o in TINY_REAL if not o.startswith("trainer.max_epochs")], "trainer.max_epochs=2",
-           f"paths.cache_dir={base / 'cache'}", f"hydra.sweep.dir={base / 'multirun'}"]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
+           f"paths.cache_dir={base / 'cache'}"]
+    # As a user runs it: from a project folder, with the preset's default sweep folder.
+    out = subprocess.run(cmd, cwd=base, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stderr[-3000:]
-    return base / "multirun"
+    (multirun,) = (base / "outputs" / "test_b" / "multiruns").iterdir()
+    return multirun
 
 
 def test_test_b_sweep_makes_one_run_folder_per_configuration(sweep):

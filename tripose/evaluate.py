@@ -1,13 +1,15 @@
 """Evaluation entry point: a trained run on any data.
 
-``python -m tripose.evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]``
+``python -m tripose.evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop] [overrides...]``
 
 The run's config is composed again with the overrides on top (``data=linemod data.root=...``,
 ``data.real_train_fraction=0`` to test on every real crop of a new root, ``retrieval.k=5
 retrieval.refine=true``), its templates and test set prepared (cached), the checkpoint's weights
 loaded (``weights_only``), and into ``out`` (default ``<run>/eval/<data.name>``) go:
 ``metrics.json`` (DESIGN.md's format), ``per_object.csv``, ``confusion.csv`` / ``confusion.png``
-and ``angle_error_histogram.png``.
+and ``angle_error_histogram.png``; with ``export=bop`` (a BOP source) also
+``tripose_<dataset>-<split>.csv``, the BOP19 results of full 6D poses estimated from each test
+instance's GT box as the detection (:class:`tripose.predictor.Predictor`).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from omegaconf import DictConfig
 
 from tripose.config import ConfigError, validate
@@ -33,7 +36,7 @@ from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
 
 #: Keys of this command (everything else is a config override).
-OWN_KEYS = ("run_dir", "ckpt", "out")
+OWN_KEYS = ("run_dir", "ckpt", "out", "export")
 
 
 def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
@@ -65,8 +68,13 @@ def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "t
     return buf.getvalue()
 
 
-def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict[str, float]:
-    """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs."""
+def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = None) -> dict[str, float]:
+    """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs.
+
+    With ``export="bop"`` (a BOP source), also the BOP19 results CSV of full 6D poses.
+    """
+    if export not in (None, "bop"):
+        raise ValueError(f"export must be 'bop' or absent, got {export!r}")
     validate(cfg)
     keep_freed_memory()
     t0 = time.perf_counter()
@@ -79,6 +87,8 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict[str, float]:
     r = cfg.retrieval
     res = match(Index(f_db, r.backend, r.kind), db.obj, db.q, f_q, int(r.k), bool(r.refine))
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
+    if export == "bop":
+        metrics["export/bop_rows"] = float(export_bop(cfg, dm, net, bf16, out_dir))
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
     write_json_atomic(out_dir / "metrics.json", metrics)
     write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
@@ -93,6 +103,42 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict[str, float]:
     return metrics
 
 
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, out_dir: Path) -> int:
+    """Estimates the full 6D pose of every real test instance from its GT box (the detection),
+    as the Predictor does for a user's image, and writes the BOP19 results CSV.
+
+    The box stands in for a detector; nothing else of the ground truth is used. Translations
+    refer to the BOP model's origin (the meshes were centred on their box centre for rendering).
+    """
+    from tripose.data.bop import bop_results_csv
+    from tripose.predictor import Predictor
+
+    objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
+    if info is None or not hasattr(objects, "gt_box"):
+        raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
+    p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
+                  bool(cfg.retrieval.refine), bf16, cfg.retrieval.backend, cfg.retrieval.kind)
+    rows, frames = [], {}
+    for i in range(len(test)):
+        frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(test.obj[i]))
+    for (scene, frame), objs in sorted(frames.items()):
+        rgb, depth, K, _ = objects.read_frame(scene, frame)
+        t0 = time.perf_counter()
+        preds = [p.predict(rgb, K, bbox=objects.gt_box(scene, frame, o), depth=depth) for o in objs]
+        dt = time.perf_counter() - t0
+        for pr in preds:
+            obj_id = objects.obj_ids[pr.obj]
+            R = np.asarray(pr.R)
+            t = np.asarray(pr.t) - R @ objects.centre(obj_id)  # box centre -> model origin
+            rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": 1.0 / (1.0 + pr.distance),
+                         "R": R, "t_mm": t * 1000.0, "time": dt})
+    name = f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
+    path = out_dir / name
+    write_text_atomic(path, bop_results_csv(rows))
+    print(f"BOP results ({len(rows)} estimates): {path}")
+    return len(rows)
+
+
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     run_dir = Path(own["run_dir"])
@@ -100,11 +146,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     probe = compose_run(run_dir, overrides)
     out_dir = Path(own.get("out") or run_dir / "eval" / str(probe.data.name))
     cfg = compose_run(run_dir, overrides, output_dir=out_dir)
-    return evaluate(cfg, ckpt, out_dir)
+    return evaluate(cfg, ckpt, out_dir, own.get("export"))
 
 
 if __name__ == "__main__":
     try:
         main()
-    except (RunDirError, ConfigError) as e:  # bad input: one clear line, no traceback
+    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line, no traceback
         raise SystemExit(f"tripose.evaluate: {e}") from None

@@ -1,7 +1,9 @@
 run:
   dir: ${paths.root_dir}/outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}
 sweep:
-  dir: ${paths.root_dir}/outputs/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+  # Relative to the working directory: the sweep folder is made before Hydra's runtime values
+  # (which paths.root_dir reads) exist, so it cannot use them.
+  dir: outputs/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
   subdir: ${hydra.job.num}
 job:
   chdir: false

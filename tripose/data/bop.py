@@ -208,6 +208,21 @@ class BopObjects:
             )
         return out
 
+    def gt_box(self, scene: int, frame: int, obj: int) -> list[float]:
+        """The GT detection box [x, y, w, h] (``bbox_visib``, else ``bbox_obj``) of object index
+        ``obj`` in a frame: what a detector would hand the pose estimator (``export=bop``)."""
+        gt, _, info = self._gt[scene]
+        obj_id = self.obj_ids[obj]
+        where = self.scene_dir(scene) / "scene_gt_info.json"
+        for k, g in enumerate(gt.get(str(frame), [])):
+            if int(g["obj_id"]) == obj_id:
+                entry = info.get(str(frame), [])[k] if str(frame) in info else {}
+                box = entry.get("bbox_visib") or entry.get("bbox_obj")
+                if not box or box[2] <= 0 or box[3] <= 0:
+                    raise ValueError(f"{where}: frame {frame}, object {obj_id} has no bbox_visib/bbox_obj box")
+                return [float(b) for b in box]
+        raise ValueError(f"{self.scene_dir(scene) / 'scene_gt.json'}: frame {frame} has no object {obj_id}")
+
     def _camera(self, scene: int, frame: int) -> tuple[np.ndarray, float]:
         _, cam, _ = self._gt[scene]
         c = cam.get(str(frame))
@@ -261,3 +276,14 @@ class BopObjects:
                 where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
                 crops.add(view, R, centre, o, s, f, vis, depth is not None, where)
         return crops.arrays()
+
+
+def bop_results_csv(rows: list[dict]) -> str:
+    """BOP19 results CSV (``scene_id,im_id,obj_id,score,R,t,time``): R row-major, t in mm, time
+    per image in seconds (the same value on every row of an image, -1 when unknown)."""
+    lines = ["scene_id,im_id,obj_id,score,R,t,time"]
+    for r in rows:
+        R = " ".join(f"{v:.8f}" for v in np.asarray(r["R"], np.float64).reshape(-1))
+        t = " ".join(f"{v:.4f}" for v in np.asarray(r["t_mm"], np.float64).reshape(-1))
+        lines.append(f"{r['scene_id']},{r['im_id']},{r['obj_id']},{r['score']:.6f},{R},{t},{r.get('time', -1):.4f}")
+    return "\n".join(lines) + "\n"
