@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from bench import batch_generation
+from bench import batch_generation, predictor, rendering, retrieval, time_to_accuracy, training
 from tripose.io import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,25 +27,74 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
 
 
+def _verdict(ok: bool) -> str:
+    return "**met**" if ok else "**NOT met**"
+
+
 def main() -> None:
     sections, results = [], {"machine": machine()}
+    # --- batch generation (issue 3) ---------------------------------------------------------
+    batch_sections = []
     for channels in (("rgb", "depth"), ("rgb", "depth", "normals"), ("rgb",)):
         rows = batch_generation.main(300, 20, channels)
         results["batch_generation_" + "_".join(channels)] = rows
-        sections.append(batch_generation.report(rows, 300, channels))
+        batch_sections.append(batch_generation.report(rows, 300, channels))
     frac = next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]
-    verdict = "met" if frac <= 0.15 else "NOT met"
     parts = batch_generation.stages()
     results["batch_generation_stages"] = parts
-    write_text_atomic(ROOT / "bench" / "results" / "batch_generation.json", json.dumps(results, indent=2))
-    sections.insert(0, f"Target (issue 3): fractal batch generation for 300 triplets <= 15% of a step. Measured "
-                       f"{100 * frac:.1f}% for `[rgb, depth]`: {verdict}. Each figure is the median of 20 calls "
-                       "alternating with training steps, so both see the same machine (this VM drifts by 20-30%).")
-    sections.insert(1, "Where the fractal batch's time goes (stages measured separately; the fill includes the "
-                       "noise):\n\n| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts))
+    sections += ["## Online batch generation vs a training step",
+                 f"Target: fractal batch generation for 300 triplets <= 15% of a step. Measured {100 * frac:.1f}% "
+                 f"for `[rgb, depth]`: {_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating "
+                 "with training steps, so both see the same machine (this VM drifts by 20-30%). What bounds it: "
+                 "the in-plane roll (grid_sample) and the noise itself, a third each; see the stages.",
+                 "Where the fractal batch's time goes (stages measured separately; the fill includes the noise):\n\n"
+                 "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
+                 *batch_sections]
+    # --- training step (issue 5) ------------------------------------------------------------
+    tr = training.main()
+    results["training"] = tr
+    best = max(v["lightning_patches_per_s"] for v in tr.values())
+    sections += ["## Training step: Lightning vs the bare network",
+                 f"Target: >= 1,000 patches/s forward+backward at 300 triplets. Measured {best:,.0f} patches/s "
+                 f"through Lightning: {_verdict(best >= 1000)}.", training.report(tr)]
+    # --- rendering ----------------------------------------------------------------------------
+    rr = rendering.main()
+    results["rendering"] = rr
+    v128 = next(r["views_per_s"] for r in rr if r["size"] == 128)
+    sections += ["## Rendering", f"Target: >= 300 views/s at 128 px. Measured {v128:.0f}: {_verdict(v128 >= 300)} "
+                 "(pyrender on Mesa llvmpipe, the CPU rasteriser; one renderer reused).", rendering.report(rr)]
+    # --- retrieval ----------------------------------------------------------------------------
+    rt = retrieval.main()
+    results["retrieval"] = rt
+    big = [r for r in rt if r["templates"] == 1_000_000 and r["method"] != "torch brute force" and r["method"] != "faiss flat"]
+    ok = [r for r in big if r["search_s"] <= 1.0 and r["recall"] >= 0.99]
+    sections += ["## Retrieval",
+                 "Target: 10k queries over 1M templates in <= 1 s with recall@1 >= 0.99 against exact search. "
+                 + ("Met by " + ", ".join(f"{r['method']} ({r['search_s']:.2f} s, recall {r['recall']:.3f})" for r in ok)
+                    if ok else "NOT met: " + ", ".join(f"{r['method']} {r['search_s']:.2f} s, recall {r['recall']:.3f}" for r in big))
+                 + ".", retrieval.report(rt)]
+    # --- predictor ----------------------------------------------------------------------------
+    pr = predictor.main()
+    results["predictor"] = pr
+    pbest = max(pr["batched_patches_per_s"], pr["batched_patches_per_s_bf16"])
+    sections += ["## Predictor", f"Target: >= 2,000 patches/s batched. Measured {pbest:,.0f}: {_verdict(pbest >= 2000)}.",
+                 predictor.report(pr)]
+    # --- time to accuracy -------------------------------------------------------------------
+    ta = time_to_accuracy.main()
+    results["time_to_accuracy"] = ta
+    by = {("dynamic" if "dynamic" in r["config"] else "static"): r for r in ta}
+    e_s, e_d = (by.get(k, {}).get("epochs_to_level") for k in ("static", "dynamic"))
+    if e_s and e_d:
+        text = (f"Dynamic margin reached 0.98 in {e_d} epochs, static in {e_s}: ratio {e_d / e_s:.2f}, target <= 1/3: "
+                f"{_verdict(e_d <= e_s / 3)}.")
+    else:
+        text = ("Target: dynamic reaches 0.98 in <= 1/3 of static's epochs. Not both reached 0.98 within the run "
+                f"(static: {e_s or 'not reached'}, dynamic: {e_d or 'not reached'}); see the best values.")
+    sections += ["## Time to accuracy (toy objects, 32-D, validation classification)", text, time_to_accuracy.report(ta)]
+    write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
-        ["# Benchmarks", f"Written by `make bench` (medians of 20 repeats after two warm-up calls; the process keeps freed memory for reuse as training does, `tripose/runtime.py`). Machine: {results['machine']}.",
-         "## Online batch generation vs a training step", *sections]
+        ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "
+         f"as training does, `tripose/runtime.py`). Machine: {results['machine']}.", *sections]
     )
     write_text_atomic(ROOT / "docs" / "benchmarks.md", doc + "\n")
     print(doc)

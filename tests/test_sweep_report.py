@@ -56,3 +56,15 @@ def test_report_errors(tmp_path):
         report_main([])
     with pytest.raises(SystemExit, match="not a directory"):
         report_main([str(tmp_path / "missing")])
+
+
+def test_3d_descriptor_runs_log_the_scatter_figure(sweep):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    for j in find_jobs(sweep):
+        tags = set()
+        for ev in {p.parent for p in (j.path / "tensorboard").rglob("events.out.tfevents*")}:
+            acc = EventAccumulator(str(ev))
+            acc.Reload()
+            tags |= set(acc.Tags().get("images", []))
+        assert {"test/descriptors", "test/angle_error_histogram"} <= tags, tags

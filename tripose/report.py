@@ -118,7 +118,8 @@ def build(root: Path, out: Path | None = None) -> Path:
             d = np.load(npz)
             if d["f"].shape[1] == 3:
                 name = f"descriptors_{k}.png"
-                save_png(descriptor_scatter(d["f"], d["obj"], title=j.label), out / name)
+                names = list(d["names"]) if "names" in d else None
+                save_png(descriptor_scatter(d["f"], d["obj"], names, title=j.label), out / name)
                 scatters.append(f"![{j.label}]({name})")
     if scatters:
         lines += ["## 3-D test descriptors, coloured by object", "", " ".join(scatters), ""]

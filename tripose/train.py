@@ -47,12 +47,13 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
     )
 
 
-def write_descriptors(path: Path, ev: dict) -> None:
+def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:
     """The test queries' descriptors, objects, rotations and predictions (``tripose.report``
     draws the paper's 3-D descriptor scatter from them); written atomically."""
     qs = ev["queries"]
     with atomic_path(path, ".npz") as tmp:
-        np.savez(tmp, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy())
+        np.savez(tmp, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy(),
+                 names=np.asarray(names, dtype=str))
 
 
 def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
@@ -102,7 +103,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     })
     write_json_atomic(out_dir / "metrics.json", metrics)
     if module.last_eval:
-        write_descriptors(out_dir / "test_descriptors.npz", module.last_eval)
+        write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
     print(format_table(metrics, dm.names))
     print(f"metrics: {out_dir / 'metrics.json'}")
     return metrics

@@ -1,0 +1,64 @@
+"""Predictor throughput: patches/s matched batched, and the latency of one detection in an image.
+
+Issue 5's target: >= 2,000 patches/s batched. The network is untrained (speed does not depend
+on the weights); the templates are 6 objects x 623 views as in the toy default.
+
+``python -m bench.predictor``
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from bench.batch_generation import fake_set
+from tripose.data.patches import InputFormat
+from tripose.geometry.camera import LINEMOD_K
+from tripose.models.descriptor import DescriptorNet
+from tripose.predictor import Predictor
+from tripose.runtime import keep_freed_memory
+
+
+def median_time(fn, repeats: int) -> float:
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def main(batch: int = 1024, repeats: int = 10) -> dict:
+    keep_freed_memory()
+    torch.manual_seed(0)
+    db = fake_set(6 * 623, 6, 64, 0)
+    fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
+    out = {}
+    for bf16 in (False, True):
+        p = Predictor(DescriptorNet(4, 32, 64), fmt, db, [f"o{i}" for i in range(6)], 64, k=5, bf16=bf16)
+        x = torch.randn(batch, 4, 64, 64)
+        t = median_time(lambda: p.match_inputs(x), repeats)
+        out[f"batched_patches_per_s{'_bf16' if bf16 else ''}"] = batch / t
+        t1 = median_time(lambda: p.match_inputs(x[:1]), repeats * 5)
+        out[f"single_patch_ms{'_bf16' if bf16 else ''}"] = 1e3 * t1
+    # One detection in a 640x480 image: crop (homography), 2-4 cut-match rounds, pose.
+    rgb = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    depth = np.full((480, 640), 0.6, np.float32)
+    out["image_detection_ms"] = 1e3 * median_time(lambda: p.predict(rgb, LINEMOD_K, bbox=[280, 200, 80, 80], depth=depth), repeats)
+    return out
+
+
+def report(r: dict) -> str:
+    return "\n".join([
+        "| measure | fp32 | bf16 autocast |", "|---|---|---|",
+        f"| batched (1024 patches): patches/s, descriptor + 1-NN over 3,738 templates | {r['batched_patches_per_s']:,.0f} | {r['batched_patches_per_s_bf16']:,.0f} |",
+        f"| one patch: latency (ms) | {r['single_patch_ms']:.2f} | {r['single_patch_ms_bf16']:.2f} |",
+        f"| one detection in a 640x480 RGB-D image (crop, rounds, pose): ms | | {r['image_detection_ms']:.1f} |",
+    ])
+
+
+if __name__ == "__main__":
+    print(report(main()))
