@@ -1,5 +1,5 @@
 """Retrieval: 10k queries against 10k / 100k / 1M 32-D templates (issue 5's target: 1M in <= 1 s
-with recall@1 >= 0.99 against exact search).
+with recall@1 >= 0.99 against faiss flat).
 
 Templates are synthetic but shaped like learned descriptors: objects far apart (the loss pushes
 different objects beyond its margin), each object's templates along a smooth curve of poses
@@ -34,17 +34,6 @@ def descriptors(n: int, d: int = 32, per_object: int = 2000, seed: int = 0) -> t
     return (x + 0.02 * torch.randn(x.shape, generator=g)).contiguous()
 
 
-def brute_force(db: torch.Tensor, q: torch.Tensor, chunk: int = 512) -> torch.Tensor:
-    """Exact 1-NN by matrix products in query chunks (what the torch fallback does, without
-    materialising a 10k x 1M distance matrix)."""
-    sq = (db * db).sum(1)
-    out = []
-    for i in range(0, len(q), chunk):
-        qi = q[i: i + chunk]
-        out.append((sq[None, :] - 2 * qi @ db.T).argmin(1))  # |q|^2 is the same for every template
-    return torch.cat(out)
-
-
 def timed(fn, repeats: int) -> tuple[float, object]:
     out = fn()
     ts = []
@@ -63,23 +52,33 @@ def main(sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000), queries: int = 1
         pick = torch.randint(n, (queries,), generator=g)
         q = db[pick] + 0.05 * torch.randn(queries, db.shape[1], generator=g)
         reps = 3 if n <= 100_000 else 1
-        t, exact = timed(lambda: brute_force(db, q), reps)
-        rows.append({"templates": n, "method": "torch brute force", "build_s": 0.0, "search_s": t, "recall": 1.0})
+        torch_index = Index(db, "torch")  # tripose's fallback: chunked matrix products
+        t_bf, (_, brute) = timed(lambda: torch_index.search(q, 1), reps)
+        brute = brute[:, 0]
         if not HAVE_FAISS:
+            rows.append({"templates": n, "method": "torch (chunked matmul)", "build_s": 0.0, "search_s": t_bf, "recall": 1.0})
             continue
+        found = {}
         for kind, label in (("flat", "faiss flat"), ("ivf", "faiss IVF (nprobe 16)"), ("hnsw", "faiss HNSW (M 32, ef 128)")):
             t0 = time.perf_counter()
             index = Index(db, "faiss", kind)
             build = time.perf_counter() - t0
             t, (_, i) = timed(lambda: index.search(q, 1), reps)
-            rows.append({"templates": n, "method": label, "build_s": build, "search_s": t,
-                         "recall": float((i[:, 0] == exact).float().mean())})
+            found[kind] = i[:, 0]
+            rows.append({"templates": n, "method": label, "build_s": build, "search_s": t, "recall": None})
+        # Recall against faiss flat (the issue's reference). Brute force in torch is exact too, but
+        # it rounds differently: it disagrees with flat on ~0.1% of queries, all near-ties.
+        flat = found["flat"]
+        for r, kind in zip(rows[-3:], ("flat", "ivf", "hnsw")):
+            r["recall"] = float((found[kind] == flat).float().mean())
+        rows.insert(len(rows) - 3, {"templates": n, "method": "torch (chunked matmul)", "build_s": 0.0, "search_s": t_bf,
+                                    "recall": float((brute == flat).float().mean())})
     return rows
 
 
 def report(rows: list[dict], queries: int = 10_000) -> str:
     lines = [f"{queries} queries, 32-D, 1-NN, {torch.get_num_threads()} threads", "",
-             "| templates | method | build (s) | search (s) | queries/s | recall@1 vs exact |", "|---|---|---|---|---|---|"]
+             "| templates | method | build (s) | search (s) | queries/s | recall@1 vs faiss flat |", "|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['templates']:,} | {r['method']} | {r['build_s']:.1f} | {r['search_s']:.3f} | "
                      f"{queries / r['search_s']:,.0f} | {r['recall']:.4f} |")

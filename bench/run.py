@@ -66,10 +66,10 @@ def main() -> None:
     # --- retrieval ----------------------------------------------------------------------------
     rt = retrieval.main()
     results["retrieval"] = rt
-    big = [r for r in rt if r["templates"] == 1_000_000 and r["method"] != "torch brute force" and r["method"] != "faiss flat"]
+    big = [r for r in rt if r["templates"] == 1_000_000 and not r["method"].startswith("torch") and r["method"] != "faiss flat"]
     ok = [r for r in big if r["search_s"] <= 1.0 and r["recall"] >= 0.99]
     sections += ["## Retrieval",
-                 "Target: 10k queries over 1M templates in <= 1 s with recall@1 >= 0.99 against exact search. "
+                 "Target: 10k queries over 1M templates in <= 1 s with recall@1 >= 0.99 against faiss flat. "
                  + ("Met by " + ", ".join(f"{r['method']} ({r['search_s']:.2f} s, recall {r['recall']:.3f})" for r in ok)
                     if ok else "NOT met: " + ", ".join(f"{r['method']} {r['search_s']:.2f} s, recall {r['recall']:.3f}" for r in big))
                  + ".", retrieval.report(rt)]
@@ -87,6 +87,12 @@ def main() -> None:
     if e_s and e_d:
         text = (f"Dynamic margin reached 0.98 in {e_d} epochs, static in {e_s}: ratio {e_d / e_s:.2f}, target <= 1/3: "
                 f"{_verdict(e_d <= e_s / 3)}.")
+    elif e_d and not e_s:
+        run = by["static"]["epochs_run"]
+        bound = e_d / (run + 1)  # static needs more than the epochs it ran
+        text = (f"Dynamic margin reached 0.98 in {e_d} epochs; static did not within {run} (best "
+                f"{by['static']['best_val_classification']:.3f}), so the ratio is below {e_d}/{run + 1} = {bound:.2f}; "
+                f"target <= 1/3: {_verdict(bound <= 1 / 3)} (an upper bound on the ratio).")
     else:
         text = ("Target: dynamic reaches 0.98 in <= 1/3 of static's epochs. Not both reached 0.98 within the run "
                 f"(static: {e_s or 'not reached'}, dynamic: {e_d or 'not reached'}); see the best values.")

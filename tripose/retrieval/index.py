@@ -93,6 +93,13 @@ class Index:
             d, i = self._index.search(q.numpy(), k)
             d, i = torch.from_numpy(d), torch.from_numpy(i).long()
             return torch.where(i < 0, torch.inf, d), i
-        d = torch.cdist(q, self.db).pow(2)
-        d, i = torch.topk(d, k, dim=1, largest=False)
-        return d, i
+        # Query chunks: 10k queries against 1M templates would otherwise be a 40 GB distance matrix.
+        sq = (self.db * self.db).sum(1)
+        ds, js = [], []
+        for s in range(0, len(q), 512):
+            qc = q[s: s + 512]
+            dc = ((qc * qc).sum(1, keepdim=True) - 2 * qc @ self.db.T + sq[None, :]).clamp_(min=0)
+            dk, jk = torch.topk(dc, k, dim=1, largest=False)
+            ds.append(dk)
+            js.append(jk)
+        return torch.cat(ds), torch.cat(js)
