@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from bench import batch_generation, predictor, rendering, retrieval, time_to_accuracy, training
+from bench import batch_generation, memory, patches, predictor, rendering, retrieval, time_to_accuracy, training
 from tripose.io import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,6 +63,11 @@ def main() -> None:
     v128 = next(r["views_per_s"] for r in rr if r["size"] == 128)
     sections += ["## Rendering", f"Target: >= 300 views/s at 128 px. Measured {v128:.0f}: {_verdict(v128 >= 300)} "
                  "(pyrender on Mesa llvmpipe, the CPU rasteriser; one renderer reused).", rendering.report(rr)]
+    # --- patches and normals ------------------------------------------------------------------
+    pa = patches.main()
+    results["patches"] = pa
+    sections += ["## Patch extraction and normals", "No target; the per-step normals cost is part of the "
+                 "`[rgb, depth, normals]` batch figures above.", patches.report(pa)]
     # --- retrieval ----------------------------------------------------------------------------
     rt = retrieval.main()
     results["retrieval"] = rt
@@ -97,6 +102,11 @@ def main() -> None:
         text = ("Target: dynamic reaches 0.98 in <= 1/3 of static's epochs. Not both reached 0.98 within the run "
                 f"(static: {e_s or 'not reached'}, dynamic: {e_d or 'not reached'}); see the best values.")
     sections += ["## Time to accuracy (toy objects, 32-D, validation classification)", text, time_to_accuracy.report(ta)]
+    # --- memory ---------------------------------------------------------------------------------
+    mem = memory.main()
+    results["memory"] = mem
+    sections += ["## Memory", f"Target: peak RSS of a LineMOD-sized preparation and training under 8 GiB. Measured "
+                 f"{mem['peak_rss_gib']:.2f} GiB: {_verdict(mem['peak_rss_gib'] < 8)}.", memory.report(mem)]
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
         ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "

@@ -1,0 +1,41 @@
+"""Peak resident memory of a LineMOD-sized preparation and training (issue 5: under 8 GiB).
+
+LineMOD-sized: 15 objects with the default grids (623 templates and 2,359 training views
+each, plus the validation and test views), so ~45k rendered patches, then training at the
+issue's 300-triplet batch. Toy objects stand in for the LineMOD meshes so that the figure does
+not depend on ../shared/data; the sets are cached in .cache/tripose after the first run (about
+3 minutes of rendering). The child's peak RSS comes from ``getrusage(RUSAGE_CHILDREN)``.
+
+``python -m bench.memory``
+"""
+from __future__ import annotations
+
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(objects: int = 15, steps: int = 20) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="tripose-mem-"))
+    cmd = [sys.executable, "-m", "tripose.train", f"data.num_objects={objects}", "data.batch_size=300",
+           f"data.steps_per_epoch={steps}", "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
+           f"paths.cache_dir={ROOT / '.cache' / 'tripose'}", f"hydra.run.dir={out}"]
+    t = time.perf_counter()
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+    wall = time.perf_counter() - t
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB on Linux
+    return {"objects": objects, "steps": steps, "peak_rss_gib": peak_kib / 2**20, "wall_s": wall}
+
+
+def report(r: dict) -> str:
+    return (f"| objects | training steps (300 triplets) | peak RSS (GiB) | wall (s) |\n|---|---|---|---|\n"
+            f"| {r['objects']} | {r['steps']} | {r['peak_rss_gib']:.2f} | {r['wall_s']:.0f} |")
+
+
+if __name__ == "__main__":
+    print(report(main()))
