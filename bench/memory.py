@@ -4,13 +4,14 @@ LineMOD-sized: 15 objects with the default grids (623 templates and 2,359 traini
 each, plus the validation and test views), so ~45k rendered patches, then training at the
 issue's 300-triplet batch. Toy objects stand in for the LineMOD meshes so that the figure does
 not depend on ../shared/data; the sets are cached in .cache/tripose after the first run (about
-3 minutes of rendering). The child's peak RSS comes from ``getrusage(RUSAGE_CHILDREN)``.
+3 minutes of rendering). The peak RSS is that one child's, from ``wait4`` (``RUSAGE_CHILDREN``
+would report the largest of every child this process ever waited for).
 
 ``python -m bench.memory``
 """
 from __future__ import annotations
 
-import resource
+import os
 import subprocess
 import sys
 import tempfile
@@ -25,11 +26,20 @@ def main(objects: int = 15, steps: int = 20) -> dict:
     cmd = [sys.executable, "-m", "tripose.train", f"data.num_objects={objects}", "data.batch_size=300",
            f"data.steps_per_epoch={steps}", "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
            f"paths.cache_dir={ROOT / '.cache' / 'tripose'}", f"hydra.run.dir={out}"]
+    wall, peak = peak_rss(cmd)
+    return {"objects": objects, "steps": steps, "peak_rss_gib": peak, "wall_s": wall}
+
+
+def peak_rss(cmd: list[str]) -> tuple[float, float]:
+    """Runs ``cmd`` in the project root; returns (wall seconds, the child's peak RSS in GiB)."""
     t = time.perf_counter()
-    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
-    wall = time.perf_counter() - t
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KiB on Linux
-    return {"objects": objects, "steps": steps, "peak_rss_gib": peak_kib / 2**20, "wall_s": wall}
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {err[-2000:]}")
+    return time.perf_counter() - t, usage.ru_maxrss / 2**20  # ru_maxrss is in KiB on Linux
 
 
 def report(r: dict) -> str:

@@ -33,6 +33,12 @@ def _verdict(ok: bool) -> str:
 
 def main() -> None:
     sections, results = [], {"machine": machine()}
+    # First, while this process is small: a child forked from a large parent starts with its pages.
+    # --- memory ---------------------------------------------------------------------------------
+    mem = memory.main()
+    results["memory"] = mem
+    mem_section = ["## Memory", f"Target: peak RSS of a LineMOD-sized preparation and training under 8 GiB. Measured "
+                 f"{mem['peak_rss_gib']:.2f} GiB: {_verdict(mem['peak_rss_gib'] < 8)}.", memory.report(mem)]
     # --- batch generation (issue 3) ---------------------------------------------------------
     batch_sections = []
     for channels in (("rgb", "depth"), ("rgb", "depth", "normals"), ("rgb",)):
@@ -102,11 +108,7 @@ def main() -> None:
         text = ("Target: dynamic reaches 0.98 in <= 1/3 of static's epochs. Not both reached 0.98 within the run "
                 f"(static: {e_s or 'not reached'}, dynamic: {e_d or 'not reached'}); see the best values.")
     sections += ["## Time to accuracy (toy objects, 32-D, validation classification)", text, time_to_accuracy.report(ta)]
-    # --- memory ---------------------------------------------------------------------------------
-    mem = memory.main()
-    results["memory"] = mem
-    sections += ["## Memory", f"Target: peak RSS of a LineMOD-sized preparation and training under 8 GiB. Measured "
-                 f"{mem['peak_rss_gib']:.2f} GiB: {_verdict(mem['peak_rss_gib'] < 8)}.", memory.report(mem)]
+    sections += mem_section
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
         ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "
