@@ -15,6 +15,7 @@ import time
 
 import torch
 
+from bench.timing import median_time
 from tripose.augment.background import FractalNoise, NoBackground, Shapes, WhiteNoise
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches
@@ -118,16 +119,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
         ("fill (kornia call, lerp into the packed planes)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
         ("format anchors + copy 600 template patches", pack_out),
     ]
-    rows = []
-    for name, fn in calls:
-        fn()
-        times = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t)
-        rows.append({"stage": name, "ms": 1e3 * statistics.median(times)})
-    return rows
+    return [{"stage": name, "ms": 1e3 * median_time(fn, repeats)} for name, fn in calls]
 
 
 def report(rows: list[dict], batch: int, channels) -> str:

@@ -9,26 +9,14 @@ for every anchor.
 """
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
 import torch
 
+from bench.timing import median_time
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import extract
 from tripose.geometry.camera import LINEMOD_K, ray_to_axis_rotation
 from tripose.render.renderer import View
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
 
 
 def main(repeats: int = 20) -> dict:

@@ -7,28 +7,16 @@ on the weights); the templates are 6 objects x 623 views as in the toy default.
 """
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
 import torch
 
 from bench.batch_generation import fake_set
+from bench.timing import median_time
 from tripose.data.patches import InputFormat
 from tripose.geometry.camera import LINEMOD_K
 from tripose.models.descriptor import DescriptorNet
 from tripose.predictor import Predictor
 from tripose.runtime import keep_freed_memory
-
-
-def median_time(fn, repeats: int) -> float:
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
 
 
 def main(batch: int = 1024, repeats: int = 10) -> dict:

@@ -8,7 +8,16 @@ from pathlib import Path
 
 import torch
 
-from bench import batch_generation, memory, patches, predictor, rendering, retrieval, time_to_accuracy, training
+from bench import (
+    batch_generation,
+    memory,
+    patches,
+    predictor,
+    rendering,
+    retrieval,
+    time_to_accuracy,
+    training,
+)
 from tripose.io import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
