@@ -15,7 +15,7 @@ import time
 
 import torch
 
-from bench.timing import median_time
+from bench.timing import bare_step, median_time
 from tripose.augment.background import FractalNoise, NoBackground, Shapes, WhiteNoise
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches
@@ -70,14 +70,7 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1)
     x = probe.make_batch()
 
-    def step() -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            f = net(x["x"]).float()
-        fa, fp, fk = f.chunk(3)
-        out = loss(fa, fp, fk, x["q_anchor"], x["q_pusher"], x["obj_anchor"], x["obj_pusher"])
-        opt.zero_grad()
-        out["loss"].backward()
-        opt.step()
+    step = bare_step(net, loss, opt, x)
 
     rows = []
     for name, noise in [("none", NoBackground()), ("white", WhiteNoise()), ("fractal", FractalNoise()), ("shapes", Shapes())]:

@@ -5,6 +5,8 @@ import statistics
 import time
 from collections.abc import Callable
 
+import torch
+
 
 def median_time(fn: Callable[[], object], repeats: int) -> float:
     """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call."""
@@ -15,3 +17,19 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
         fn()
         ts.append(time.perf_counter() - t)
     return statistics.median(ts)
+
+
+def bare_step(net: torch.nn.Module, loss, opt: torch.optim.Optimizer, x: dict, bf16: bool = True) -> Callable[[], None]:
+    """One training step on batch ``x`` without Lightning: forward (CPU bf16 autocast when
+    ``bf16``), triplet + pair loss, backward, optimiser step."""
+
+    def step() -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            f = net(x["x"]).float()
+        fa, fp, fk = f.chunk(3)
+        out = loss(fa, fp, fk, x["q_anchor"], x["q_pusher"], x["obj_anchor"], x["obj_pusher"])
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+
+    return step

@@ -18,7 +18,8 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, IterableDataset
 
-from bench.batch_generation import fake_set, timed_pair
+from bench.batch_generation import fake_set
+from bench.timing import bare_step, median_time
 from tripose.augment.background import FractalNoise
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
@@ -68,18 +69,7 @@ def main(batch: int = 300, steps: int = 40) -> dict:
         trainer.fit(module, train_dataloaders=DataLoader(_Fixed(x, steps), batch_size=None))
         t_lit = statistics.median(timer.times[5:])
         opt = torch.optim.Adam(net.parameters(), 1e-3)
-        bf16 = precision.startswith("bf16")
-
-        def bare() -> None:
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                f = net(x["x"]).float()
-            fa, fp, fk = f.chunk(3)
-            o = loss(fa, fp, fk, x["q_anchor"], x["q_pusher"], x["obj_anchor"], x["obj_pusher"])
-            opt.zero_grad()
-            o["loss"].backward()
-            opt.step()
-
-        t_bare, _ = timed_pair(bare, lambda: None, 20)
+        t_bare = median_time(bare_step(net, loss, opt, x, precision.startswith("bf16")), 20)
         out[precision] = {"lightning_ms": 1e3 * t_lit, "bare_ms": 1e3 * t_bare,
                           "lightning_patches_per_s": 3 * batch / t_lit, "bare_patches_per_s": 3 * batch / t_bare,
                           "overhead": t_lit / t_bare}

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig
+from omegaconf import DictConfig, open_dict
 
 from tripose.config import ConfigError, validate
 from tripose.data.datamodule import EvalBatches
@@ -31,7 +31,13 @@ from tripose.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
-from tripose.run_dir import RunDirError, compose_run, find_checkpoint, load_network
+from tripose.run_dir import (
+    RunDirError,
+    compose_run,
+    cpu_bf16,
+    find_checkpoint,
+    load_network,
+)
 from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
 
@@ -81,14 +87,15 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     dm = build_datamodule(cfg)
     dm.setup("test")
     net = load_network(cfg, ckpt)
-    bf16 = str(cfg.trainer.get("precision", "")).startswith("bf16") and cfg.trainer.get("accelerator") == "cpu"
+    bf16 = cpu_bf16(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
     f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
     r = cfg.retrieval
-    res = match(Index(f_db, r.backend, r.kind), db.obj, db.q, f_q, int(r.k), bool(r.refine))
+    index = Index(f_db, r.backend, r.kind)
+    res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine))
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
     if export == "bop":
-        metrics["export/bop_rows"] = float(export_bop(cfg, dm, net, bf16, out_dir))
+        metrics["export/bop_rows"] = float(export_bop(cfg, dm, net, bf16, index, out_dir))
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
     write_json_atomic(out_dir / "metrics.json", metrics)
     write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
@@ -103,7 +110,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     return metrics
 
 
-def export_bop(cfg: DictConfig, dm, net, bf16: bool, out_dir: Path) -> int:
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path) -> int:
     """Estimates the full 6D pose of every real test instance from its GT box (the detection),
     as the Predictor does for a user's image, and writes the BOP19 results CSV.
 
@@ -117,7 +124,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, out_dir: Path) -> int:
     if info is None or not hasattr(objects, "gt_box"):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
-                  bool(cfg.retrieval.refine), bf16, cfg.retrieval.backend, cfg.retrieval.kind)
+                  bool(cfg.retrieval.refine), bf16, index=index)  # the templates embedded above
     rows, frames = [], {}
     for i in range(len(test)):
         frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(test.obj[i]))
@@ -143,9 +150,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     run_dir = Path(own["run_dir"])
     ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
-    probe = compose_run(run_dir, overrides)
-    out_dir = Path(own.get("out") or run_dir / "eval" / str(probe.data.name))
-    cfg = compose_run(run_dir, overrides, output_dir=out_dir)
+    cfg = compose_run(run_dir, overrides)
+    # The output folder depends on the composed data name; evaluation reads no key derived from it.
+    out_dir = Path(own.get("out") or run_dir / "eval" / str(cfg.data.name))
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(out_dir)
     return evaluate(cfg, ckpt, out_dir, own.get("export"))
 
 

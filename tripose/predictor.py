@@ -89,17 +89,23 @@ class Predictor:
         refine: refine the rotation from the top-k neighbours (:func:`tripose.retrieval.match.match`).
         bf16: CPU bfloat16 autocast, as the run was trained.
         backend, kind: the retrieval index (:class:`tripose.retrieval.index.Index`).
+        index: the templates' index when the caller has already embedded them with ``net``
+            (``tripose.evaluate``); built here otherwise.
     """
 
     def __init__(
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
-        refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat",
+        refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
     ) -> None:
         self.net, self.fmt, self.db, self.names, self.size = net.eval(), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
         self.cube = fmt.cube
-        x = [fmt(db.rgb[i: i + 512].float() / 255, db.depth[i: i + 512].float()) for i in range(0, len(db), 512)]
-        self.index = Index(embed(self.net, x, bf16), backend, kind)
+        if index is None:
+            x = [fmt(db.rgb[i: i + 512].float() / 255, db.depth[i: i + 512].float()) for i in range(0, len(db), 512)]
+            index = Index(embed(self.net, x, bf16), backend, kind)
+        if len(index) != len(db):
+            raise ValueError(f"the index holds {len(index)} descriptors for {len(db)} templates")
+        self.index = index
         self.extents, self.box_offset = template_boxes(db, self.cube)
         # Depth offset from the object's centre to its surface at the patch's centre pixel, per template.
         s = size // 2
@@ -110,15 +116,14 @@ class Predictor:
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
                  refine: bool = False) -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders)."""
-        from tripose.run_dir import compose_run, find_checkpoint, load_network
+        from tripose.run_dir import compose_run, cpu_bf16, find_checkpoint, load_network
         from tripose.train import build_datamodule
 
         ckpt_path = find_checkpoint(run_dir, ckpt)
         cfg = compose_run(run_dir, list(overrides))
         dm = build_datamodule(cfg)
         dm.setup("predict")
-        bf16 = str(cfg.trainer.get("precision", "")).startswith("bf16") and cfg.trainer.get("accelerator") == "cpu"
-        return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, bf16,
+        return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    cfg.retrieval.backend, cfg.retrieval.kind)
 
     # --- batched core -------------------------------------------------------------------------

@@ -114,6 +114,12 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
     return cfg
 
 
+def cpu_bf16(cfg: DictConfig) -> bool:
+    """Whether the run trained under CPU bfloat16 autocast (``trainer.precision: bf16-mixed`` on
+    the CPU): evaluation then embeds the same way, to reproduce its figures."""
+    return str(cfg.trainer.get("precision", "")).startswith("bf16") and cfg.trainer.get("accelerator") == "cpu"
+
+
 def find_checkpoint(run_dir: str | Path, which: str = "best") -> Path:
     """``best`` (the monitored metric's best, as the checkpoint callback recorded it), ``last``,
     or a path to a ``.ckpt`` file."""
