@@ -19,7 +19,10 @@ defaults:
 
 task_name: train
 seed: 0
-# Resume from a checkpoint (e.g. <run>/checkpoints/last.ckpt).
+# Continue a killed run in its own folder, with its saved config: `resume=outputs/.../runs/<time>`
+# (from its checkpoints/last.ckpt; see tripose/resume.py).
+resume: null
+# Start from a checkpoint's full training state in a new run folder (resume= is the usual choice).
 ckpt_path: null
 # Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
 test_best: true

@@ -18,6 +18,10 @@ from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
 from tripose.io import atomic_path, write_json_atomic
 from tripose.lit.module import TriposeModule
+from tripose.resume import (
+    resume_config,  # also registers the resolvers of hydra.run.dir
+)
+from tripose.run_dir import RunDirError
 from tripose.runtime import keep_freed_memory
 
 
@@ -72,8 +76,27 @@ def format_table(metrics: dict[str, float], names: list[str], prefix: str = "tes
     return "\n".join(rows)
 
 
+def _command_line() -> tuple[list[str], dict[str, str] | None]:
+    """This invocation's overrides and config-group choices, under ``@hydra.main`` (else none)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return [], None
+    hc = HydraConfig.get()
+    return list(hc.overrides.task), dict(hc.runtime.choices)
+
+
 def run(cfg: DictConfig) -> dict[str, float]:
-    """Trains, tests, writes ``metrics.json`` into the run directory, returns the metrics."""
+    """Trains, tests, writes ``metrics.json`` into the run directory, returns the metrics.
+
+    With ``resume=<run_dir>``, continues that run from its ``last.ckpt`` with its saved config.
+    """
+    if cfg.get("resume"):
+        cfg = resume_config(cfg, *_command_line())
+        if Path(cfg.paths.output_dir).resolve() != Path(cfg.resume).resolve():
+            raise RunDirError(f"resume={cfg.resume} continues in that folder: hydra.run.dir must not point elsewhere "
+                              f"(got {cfg.paths.output_dir})")
+        print(f"resuming {cfg.resume} from {cfg.ckpt_path}")
     validate(cfg)
     keep_freed_memory()  # steps reuse freed blocks instead of faulting in fresh pages (~30% faster)
     L.seed_everything(cfg.seed, workers=True)
@@ -89,9 +112,14 @@ def run(cfg: DictConfig) -> dict[str, float]:
         retrieval_kind=cfg.retrieval.kind, k=cfg.retrieval.k, refine=cfg.retrieval.refine,
     )
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
-    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger))
+    # The datamodule shards the evaluation queries per rank itself (and every rank needs all the
+    # templates), so Lightning must not put DistributedSamplers in front of its loaders.
+    trainer: L.Trainer = instantiate(
+        cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger), use_distributed_sampler=False
+    )
     t1 = time.perf_counter()
-    trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path)
+    # weights_only: a checkpoint holds tensors and plain values; unpickling code from one is refused.
+    trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path, weights_only=True)
     t_fit = time.perf_counter() - t1
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     # Tensors only from the checkpoint: hyperparameters are plain values (nn.Modules are ignored).
@@ -101,11 +129,12 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
         "train/steps": float(trainer.global_step),
     })
-    write_json_atomic(out_dir / "metrics.json", metrics)
-    if module.last_eval:
-        write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
-    print(format_table(metrics, dm.names))
-    print(f"metrics: {out_dir / 'metrics.json'}")
+    if trainer.is_global_zero:  # every rank holds the same gathered figures; one writes them
+        write_json_atomic(out_dir / "metrics.json", metrics)
+        if module.last_eval:
+            write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
+        print(format_table(metrics, dm.names))
+        print(f"metrics: {out_dir / 'metrics.json'}")
     return metrics
 
 

@@ -5,7 +5,7 @@ and a batch is a few tensor gathers and a background fill, cheaper than a worker
 """
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import lightning as L
 import torch
@@ -26,19 +26,31 @@ from tripose.data.sets import (
     split_real,
     summary,
 )
+from tripose.data.streams import reseed
 from tripose.data.triplets import TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
 
 
 class TripletBatches(IterableDataset):
-    """``steps`` online batches per epoch of ``batch`` triplets, anchors on filled backgrounds."""
+    """``steps`` online batches per epoch of ``batch`` triplets, anchors on filled backgrounds.
+
+    Every epoch starts by reseeding the sampler's, the noise's and the jitter's generators from
+    their base seeds, the epoch and the rank (:mod:`tripose.data.streams`): ``position`` says
+    which ``(epoch, rank)`` this is (the trainer's), else epochs are counted from 0 on rank 0.
+    """
 
     def __init__(
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
-        p_real_background: float = 0.0,
+        p_real_background: float = 0.0, base_seeds: dict[str, int] | None = None,
+        position: Callable[[], tuple[int, int]] | None = None,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
+        gens = {"sampler": sampler.generator, "background": getattr(background, "generator", None),
+                "color": getattr(color, "generator", None)}
+        base_seeds = base_seeds or {}
+        self._streams = [(g, base_seeds.get(k, g.initial_seed())) for k, g in gens.items() if g is not None]
+        self.position, self._epochs_run = position, 0
         self.background, self.fmt, self.batch, self.steps, self.inplane = background, fmt, batch, steps, inplane
         self.color = color
         if not 0.0 <= p_real_background <= 1.0:
@@ -58,6 +70,10 @@ class TripletBatches(IterableDataset):
         return self.steps
 
     def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
+        # Runs at the first batch of an epoch (a generator's body starts on the first next()).
+        epoch, rank = self.position() if self.position is not None else (self._epochs_run, 0)
+        self._epochs_run += 1
+        reseed(self._streams, epoch, rank)
         for _ in range(self.steps):
             yield self.make_batch()
 
@@ -127,20 +143,32 @@ class TripletBatches(IterableDataset):
 
 
 class EvalBatches(Dataset):
-    """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4)."""
+    """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4), and
+    ``index`` (b,), the samples' positions in the set.
 
-    def __init__(self, samples: SampleSet, fmt: InputFormat, batch: int = 512) -> None:
+    With ``world > 1`` this process gets the ``rank``-th of ``world`` contiguous, near-equal
+    shards of the set (without the padding a ``DistributedSampler`` would repeat): the queries'
+    shards are gathered again, by ``index``, before the figures are computed.
+    """
+
+    def __init__(self, samples: SampleSet, fmt: InputFormat, batch: int = 512, rank: int = 0, world: int = 1) -> None:
+        if not 0 <= rank < world:
+            raise ValueError(f"rank {rank} outside a world of {world} processes")
+        if len(samples) < world:
+            raise ValueError(f"{len(samples)} evaluation samples cannot be shared by {world} processes")
         self.s, self.fmt, self.batch = samples, fmt, batch
+        self.start, self.stop = rank * len(samples) // world, (rank + 1) * len(samples) // world
 
     def __len__(self) -> int:
-        return (len(self.s) + self.batch - 1) // self.batch
+        return (self.stop - self.start + self.batch - 1) // self.batch
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         if not 0 <= i < len(self):  # also ends plain iteration, which falls back to indexing
             raise IndexError(f"batch {i} of {len(self)}")
-        sl = slice(i * self.batch, (i + 1) * self.batch)
+        lo = self.start + i * self.batch
+        sl = slice(lo, min(lo + self.batch, self.stop))
         x = self.fmt(self.s.rgb[sl].float() / 255, self.s.depth[sl].float())
-        return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl]}
+        return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl], "index": torch.arange(sl.start, sl.stop)}
 
 
 class TriposeDataModule(L.LightningDataModule):
@@ -211,6 +239,20 @@ class TriposeDataModule(L.LightningDataModule):
         self.symmetries: list[torch.Tensor] | None = None
         self.cache_hits: dict[str, bool] = {}
         self._sampler: TripletSampler | None = None
+        # Base seeds of the batch streams, read before any draw (they are reseeded per epoch).
+        self._base_seeds = {"sampler": seed}
+        for key, aug in (("background", background), ("color", color)):
+            if getattr(aug, "generator", None) is not None:
+                self._base_seeds[key] = aug.generator.initial_seed()
+
+    def _rank_world(self) -> tuple[int, int]:
+        """This process's rank and the number of processes (0, 1 outside a distributed trainer)."""
+        t = self.trainer
+        return (t.global_rank, t.world_size) if t is not None else (0, 1)
+
+    def _position(self) -> tuple[int, int]:
+        t = self.trainer
+        return (t.current_epoch, t.global_rank) if t is not None else (0, 0)
 
     @property
     def names(self) -> list[str]:
@@ -270,13 +312,18 @@ class TriposeDataModule(L.LightningDataModule):
         ds = TripletBatches(
             self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
             self.batch_size, self.steps_per_epoch, self.inplane, self.color, self.p_real_background,
+            base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 
     def _pair(self, query: str) -> list[DataLoader]:
+        """Templates (whole, on every rank: each rank matches against all of them) and this
+        rank's shard of the queries."""
+        rank, world = self._rank_world()
         return [
-            DataLoader(EvalBatches(self.sets[n], self.fmt, self.eval_batch_size), batch_size=None, num_workers=0)
-            for n in ("db", query)
+            DataLoader(EvalBatches(self.sets["db"], self.fmt, self.eval_batch_size), batch_size=None, num_workers=0),
+            DataLoader(EvalBatches(self.sets[query], self.fmt, self.eval_batch_size, rank, world), batch_size=None,
+                       num_workers=0),
         ]
 
     def val_dataloader(self) -> list[DataLoader]:

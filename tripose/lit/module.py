@@ -1,6 +1,7 @@
 """LightningModule: triplet training and per-epoch 1-NN evaluation against the templates."""
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 
 import lightning as L
@@ -16,6 +17,10 @@ from tripose.metrics.retrieval import (
 )
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
+
+# Evaluation figures are computed on every rank from the gathered queries, so they need no
+# sync_dist reduction; Lightning's advice to add one does not apply.
+warnings.filterwarnings("ignore", message=r"It is recommended to use `self.log\('(val|test)/")
 
 
 class TriposeModule(L.LightningModule):
@@ -83,9 +88,10 @@ class TriposeModule(L.LightningModule):
 
     # --- evaluation: loader 0 = templates, loader 1 = queries --------------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> None:
-        self._eval.setdefault(dataloader_idx, []).append(
-            {"f": self.net(batch["x"]).float().cpu(), "obj": batch["obj"].cpu(), "q": batch["q"].cpu()}
-        )
+        out = {"f": self.net(batch["x"]).float().cpu(), "obj": batch["obj"].cpu(), "q": batch["q"].cpu()}
+        if "index" in batch:
+            out["index"] = batch["index"].cpu()
+        self._eval.setdefault(dataloader_idx, []).append(out)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
         self._eval_step(batch, dataloader_idx)
@@ -100,22 +106,42 @@ class TriposeModule(L.LightningModule):
             return
         db, qs = cat[0], cat[1]
         res = match(Index(db["f"], self.retrieval_backend, self.retrieval_kind), db["obj"], db["q"], qs["f"], self.k, self.refine)
-        m = retrieval_metrics(res.obj, res.q, qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries)
-        for metric in self.metrics.values():
+        for metric in self.metrics.values():  # this process's queries; compute() sums every rank's states
             metric.reset()
             metric.update(res.obj, res.q, qs["obj"], qs["q"])
-        # The torchmetrics values are the overall ones (equal to retrieval_metrics' in one process).
+        qs, pred = self._gather_queries(qs, {"obj": res.obj, "q": res.q, "distance": res.distance})
+        m = retrieval_metrics(pred["obj"], pred["q"], qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries)
+        # The torchmetrics values are the overall ones (equal to retrieval_metrics' on the gathered set).
         m[f"{prefix}/classification"] = float(self.metrics["cls"].compute())
         m.update({f"{prefix}/{k}": float(v) for k, v in self.metrics["acc"].compute().items()})
         m[f"{prefix}/mean_angle_err"] = float(self.metrics["err"].compute())
         self.last_metrics = m
-        self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,
-                          "distance": res.distance}
+        self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": pred["obj"], "pred_q": pred["q"],
+                          "distance": pred["distance"]}
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
-        self.log_dict(main, prog_bar=False, add_dataloader_idx=False)
+        # Every rank holds the same gathered figures, so there is nothing left to reduce.
+        self.log_dict(main, prog_bar=False, add_dataloader_idx=False, sync_dist=False)
         if prefix == "val" and not self.trainer.sanity_checking:
             keys = ("classification", "acc_10", "acc_20", "acc_40", "mean_angle_err")
             print(f"\nepoch {self.current_epoch}: " + "  ".join(f"{k}={m[f'val/{k}']:.3f}" for k in keys if f"val/{k}" in m))
+
+    def _gather_queries(
+        self, qs: dict[str, torch.Tensor], pred: dict[str, torch.Tensor]
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Under several processes, every rank's query shard and predictions, in set order (by
+        ``index``), so that per-object figures and saved descriptors cover the whole set; in
+        one process, the inputs."""
+        world = self.trainer.world_size if self._trainer is not None else 1
+        if world == 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
+            return qs, pred
+        local = {**{f"q.{k}": v for k, v in qs.items()}, **{f"p.{k}": v for k, v in pred.items()}}
+        parts: list[dict[str, torch.Tensor] | None] = [None] * world
+        torch.distributed.all_gather_object(parts, local)
+        full = {k: torch.cat([p[k] for p in parts]) for k in local}
+        order = torch.argsort(full["q.index"])
+        full = {k: v[order] for k, v in full.items()}
+        return ({k[2:]: v for k, v in full.items() if k.startswith("q.")},
+                {k[2:]: v for k, v in full.items() if k.startswith("p.")})
 
     def on_validation_epoch_end(self) -> None:
         self._eval_end("val")
