@@ -1,0 +1,174 @@
+"""Command-line overrides checked before Hydra runs: a mistyped key gets the nearest real one.
+
+Hydra refuses ``data.batchsize=3`` ("Key 'batchsize' is not in struct") without saying what was
+meant, and ``data=linemd`` with a list of options. :func:`check_overrides` composes the config
+with the command line's group choices only (``data=linemod``, ``+experiment=demo``, the first of
+a sweep's options and each other one in turn), then looks up every plain ``key=value`` override
+in it and names the nearest existing key (:func:`difflib.get_close_matches`) of an unknown one.
+
+Left alone, for Hydra to handle: additions (``+new.key=1``, ``++key=1``), deletions (``~key``),
+``hydra.*`` / ``hydra/...`` overrides, flags such as ``-m`` and ``--cfg job``, and anything
+Hydra itself refuses to parse or compose (it reports those better than a guess would).
+"""
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from tripose.config import ConfigError
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def check_overrides(
+    args: Sequence[str], config_name: str = "train", base: Sequence[str] = (), also: Sequence[str] = ()
+) -> None:
+    """Raises on a command-line override of a config key or group option that does not exist.
+
+    Args:
+        args: the command line after the program, e.g. ``sys.argv[1:]`` of ``python -m
+            tripose.train`` (Hydra flags such as ``-m`` and ``--cfg job`` may be among them).
+        config_name: the primary config in ``conf/`` (``--config-name`` on the line wins).
+        base: overrides composed beneath ``args`` but not checked (a trained run's own
+            overrides when ``tripose.evaluate`` composes it again).
+        also: names the command accepts besides config keys (``run_dir``, ``ckpt``), offered
+            as suggestions only.
+
+    Raises:
+        ConfigError: e.g. ``unknown config key 'data.batchsize' (did you mean 'data.batch_size'?)``.
+    """
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    if "--version" in args:
+        return
+    try:
+        ns = get_args_parser().parse_args(list(args))
+    except SystemExit:  # a malformed flag: Hydra prints its usage message
+        return
+    if ns.help or ns.hydra_help or ns.info or ns.shell_completion or ns.experimental_rerun:
+        return  # no job runs
+    if ns.config_path or ns.config_dir:
+        return  # another config search path than conf/: nothing to check against
+    config_name = ns.config_name or config_name
+    parser = OverridesParser.create()
+    try:
+        mine = parser.parse_overrides(list(ns.overrides))
+        below = parser.parse_overrides(list(base))
+    except HydraException:
+        return  # a syntax error: Hydra names it
+    if base:
+        from tripose.run_dir import merge_overrides
+
+        lines = merge_overrides(list(base), [o.input_line for o in mine])
+        everything = parser.parse_overrides(lines)
+    else:
+        everything = below + mine
+
+    # Group choices, each with its options (a sweep has several), checked against conf/<group>/.
+    choices: list[tuple[str, list[str]]] = []
+    for o in everything:
+        if o.is_hydra_override() or o.is_delete() or not _is_group(o.key_or_group):
+            continue
+        options = _options(o)
+        if o in mine:
+            _check_options(o.key_or_group, options)
+        prefix = "+" if o.is_add() else "++" if o.is_force_add() else ""
+        group = o.key_or_group + (f"@{o.package}" if o.package else "")
+        choices.append((f"{prefix}{group}", options))
+
+    keys: set[str] = set()
+    for variant in _variants(choices):
+        try:
+            keys |= _composed_keys(config_name, variant)
+        except HydraException:
+            return  # Hydra reports a composition error itself, with its context
+    for o in mine:
+        if o.is_add() or o.is_force_add():
+            parts = o.key_or_group.split(".")
+            keys |= {".".join(parts[: i + 1]) for i in range(len(parts))}
+    for o in mine:
+        if o.is_hydra_override() or o.is_delete() or o.is_add() or o.is_force_add() or _is_group(o.key_or_group):
+            continue
+        key = o.key_or_group
+        if key not in keys:
+            near = difflib.get_close_matches(key, sorted(keys | set(also)), n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]!r}?" if near else f"to add a new key, write +{key}=..."
+            raise ConfigError(f"unknown config key {key!r} ({hint})")
+
+
+def exit_on_bad_overrides(args: Sequence[str], prog: str, config_name: str = "train", **kwargs) -> None:
+    """:func:`check_overrides` for an entry point's ``__main__``: one line on stderr, exit status 1."""
+    try:
+        check_overrides(args, config_name, **kwargs)
+    except ConfigError as e:
+        raise SystemExit(f"{prog}: {e}") from None
+
+
+def _is_group(name: str) -> bool:
+    # A config group is a folder of conf/ ("data", "noise"); a dotted name is a key.
+    return "." not in name and (CONF_DIR / name).is_dir()
+
+
+def _group_options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def _options(o) -> list[str]:
+    """The option names a group override picks: one, or a sweep's (``loss=static,dynamic``, ``glob(*)``)."""
+    from hydra.core.override_parser.types import Glob
+
+    v = o.value()
+    if isinstance(v, Glob):
+        return v.filter(_group_options(o.key_or_group))
+    if o.is_sweep_override():
+        return list(o.sweep_string_iterator())
+    return [str(v)]
+
+
+def _check_options(group: str, options: list[str]) -> None:
+    known = _group_options(group)
+    for opt in options:
+        if opt not in known and opt != "null":
+            near = difflib.get_close_matches(opt, known, n=1, cutoff=0.5)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise ConfigError(f"unknown option {opt!r} for config group {group!r} ({hint}options: {', '.join(known)})")
+
+
+def _variants(choices: list[tuple[str, list[str]]]) -> Iterator[list[str]]:
+    """Override lists to compose: every group at its first option, then each sweep's other
+    options one at a time (a key may exist under one option only; all combinations would
+    multiply)."""
+    first = [f"{g}={opts[0]}" for g, opts in choices if opts]
+    yield first
+    for i, (g, opts) in enumerate(choices):
+        for opt in opts[1:]:
+            yield [*first[:i], f"{g}={opt}", *first[i + 1:]]
+
+
+def _composed_keys(config_name: str, overrides: list[str]) -> set[str]:
+    """Every dotted key of the composed config (without ``hydra``), unresolved."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name=config_name, overrides=overrides)
+    finally:
+        GlobalHydra.instance().clear()
+    out: set[str] = set()
+
+    def walk(node, prefix: str) -> None:
+        items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+        for k, v in items:
+            key = f"{prefix}{k}"
+            out.add(key)
+            walk(v, key + ".")
+
+    walk(OmegaConf.to_container(cfg, resolve=False), "")
+    return out
