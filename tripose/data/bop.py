@@ -41,6 +41,27 @@ def read_json(path: Path, what: str) -> object:
         raise ValueError(f"BOP {what} {path} is not valid JSON: {e}") from e
 
 
+def _check_gt(gt: dict, info: dict, scene_dir: Path) -> None:
+    """Checks every GT entry up front, so that a malformed one is named by file and frame
+    instead of failing later as a bare KeyError or reshape error."""
+    for f, insts in gt.items():
+        if not isinstance(insts, list):
+            insts = [insts]  # fails below, named as the frame's first instance
+        for k, g in enumerate(insts):
+            try:
+                int(g["obj_id"])
+                np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
+                np.asarray(g["cam_t_m2c"], np.float64).reshape(3)
+            except (KeyError, TypeError, ValueError) as e:
+                raise ValueError(
+                    f"{scene_dir / 'scene_gt.json'}: frame {f}, instance {k} needs obj_id, cam_R_m2c (9 numbers) "
+                    f"and cam_t_m2c (3 numbers): {type(e).__name__}: {e}"
+                ) from None
+        if f in info and len(info[f]) < len(insts):
+            raise ValueError(f"{scene_dir / 'scene_gt_info.json'}: frame {f} lists {len(info[f])} instances, "
+                             f"scene_gt.json {len(insts)}")
+
+
 class BopObjects:
     """Object source for ``data=linemod`` (any BOP dataset): models and real GT crops.
 
@@ -113,6 +134,7 @@ class BopObjects:
             info = {}
         if not isinstance(gt, dict) or not gt:
             raise ValueError(f"BOP scene GT {d / 'scene_gt.json'} is empty: no posed frames")
+        _check_gt(gt, info, d)
         return gt, cam, info
 
     def _image_path(self, scene: int, frame: int, kind: str) -> Path | None:
