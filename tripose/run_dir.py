@@ -175,12 +175,16 @@ def load_network(cfg: DictConfig, ckpt: str | Path) -> nn.Module:
     for k, v in want.items():
         if k not in net_w:
             raise RunDirError(f"{ckpt} was saved from another model (missing {k}); check model=...")
-        if tuple(net_w[k].shape) != tuple(v.shape):
-            hint = ""
-            if k == next(iter(want)):  # the first layer's input planes
-                hint = f" (the checkpoint takes {net_w[k].shape[1]} input planes, patch.channels={list(cfg.patch.channels)} make {v.shape[1]})"
-            elif k == list(want)[-1] or k == list(want)[-2]:
-                hint = f" (descriptor length: checkpoint {net_w[k].shape[0]}, model.descriptor_dim={cfg.model.descriptor_dim})"
-            raise RunDirError(f"{ckpt} does not fit the config: {k} is {tuple(net_w[k].shape)}, the model needs {tuple(v.shape)}{hint}")
+        got, need = tuple(net_w[k].shape), tuple(v.shape)
+        if got != need:
+            # Name the one setting that explains the mismatch, only where it does.
+            if k == next(iter(want)) and len(got) > 1 and got[:1] + got[2:] == need[:1] + need[2:]:
+                hint = f"the checkpoint takes {got[1]} input planes, patch.channels={list(cfg.patch.channels)} make {need[1]}"
+            elif k in list(want)[-2:] and got[1:] == need[1:]:
+                hint = f"descriptor length: checkpoint {got[0]}, model.descriptor_dim={cfg.model.descriptor_dim}"
+            else:
+                hint = (f"another network or patch size: check model=... (the config's is "
+                        f"{str(cfg.model._target_).rsplit('.', 1)[-1]}) and patch.size={cfg.patch.size}")
+            raise RunDirError(f"{ckpt} does not fit the config: {k} is {got}, the model needs {need} ({hint})")
     net.load_state_dict({k: net_w[k] for k in want})
     return net.eval()
