@@ -10,6 +10,7 @@ metres (BOP's camera.json gives it in millimetres per unit, which is read as suc
 from __future__ import annotations
 
 import contextlib
+import difflib
 import json
 import sys
 from pathlib import Path
@@ -29,7 +30,9 @@ def parse(argv: list[str]) -> dict:
             raise SystemExit(f"tripose.predict: arguments are key=value, got {a!r}")
         k, v = a.split("=", 1)
         if k not in KEYS:
-            raise SystemExit(f"tripose.predict: unknown key {k!r}; keys: {', '.join(KEYS)}")
+            near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
         out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt") else v
     for req in ("run_dir", "image"):
         if req not in out:
@@ -56,7 +59,9 @@ def intrinsics(args: dict) -> tuple[np.ndarray, float]:
             cam = json.loads(Path(args["camera"]).read_text())
             K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]], np.float64)
             scale = float(cam.get("depth_scale", 1.0)) * 0.001  # BOP: depth unit in mm
-        except (OSError, ValueError, KeyError) as e:
+        except KeyError as e:
+            raise SystemExit(f"tripose.predict: camera {args['camera']} lacks {e} (a BOP camera.json holds fx, fy, cx, cy)") from None
+        except (OSError, ValueError) as e:
             raise SystemExit(f"tripose.predict: cannot read camera {args['camera']}: {e}") from None
     if "K" in args:
         k = args["K"]
