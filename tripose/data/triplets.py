@@ -117,6 +117,10 @@ class TripletSampler:
         return dots.argmax(dim=1)
 
     def _anchors(self, batch: int) -> torch.Tensor:
+        # Drawn with replacement, as every step is a fresh online draw: a data.batch_size larger
+        # than S_train (a few objects at a coarse train_level) is allowed, not an error. The
+        # repeats differ anyway (their own pushers, background fill, in-plane roll, colour
+        # jitter), and a batch keeps the size the optimiser's settings were chosen for.
         g = self.generator
         if self._real_idx is None:
             return torch.randint(len(self.train_obj), (batch,), generator=g)
