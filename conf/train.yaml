@@ -19,6 +19,9 @@ defaults:
 
 task_name: train
 seed: 0
+# Processes that render the template and training sets on a cache miss (each with its own
+# OpenGL context); the sets are the same for any count.
+render_workers: 1
 # Continue a killed run in its own folder, with its saved config: `resume=outputs/.../runs/<time>`
 # (from its checkpoints/last.ckpt; see tripose/resume.py).
 resume: null

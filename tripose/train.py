@@ -48,6 +48,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         real_train_fraction=d.get("real_train_fraction", 0.5),
         p_real=d.get("p_real"),
         p_real_background=d.get("p_real_background", 0.0),
+        render_workers=cfg.get("render_workers", 1),
     )
 
 

@@ -196,6 +196,7 @@ class TriposeDataModule(L.LightningDataModule):
         p_real: probability that an anchor is a real sample (None: uniform over S_train).
         p_real_background: probability that a rendered anchor gets the surroundings of a real
             training crop as background instead of the noise (0: off).
+        render_workers: processes that render the sets on a cache miss (same sets for any count).
     """
 
     def __init__(
@@ -220,8 +221,12 @@ class TriposeDataModule(L.LightningDataModule):
         real_train_fraction: float = 0.5,
         p_real: float | None = None,
         p_real_background: float = 0.0,
+        render_workers: int = 1,
     ) -> None:
         super().__init__()
+        if render_workers < 1:
+            raise ValueError(f"render_workers must be >= 1, got {render_workers}")
+        self.render_workers = render_workers
         if batch_size < 1:
             raise ValueError(f"data.batch_size must be >= 1, got {batch_size}")
         if steps_per_epoch < 1:
@@ -272,7 +277,7 @@ class TriposeDataModule(L.LightningDataModule):
             names += ("test",)
         self.sets, self.cache_hits = build_sets(
             self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
-            self.cache_dir, names,
+            self.cache_dir, names, self.render_workers,
         )
         if has_real:
             self._add_real()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
+from functools import partial
 
 import numpy as np
 import torch
@@ -128,43 +129,61 @@ def random_rotations(n: int, inplane_max: float, rng: np.random.Generator) -> np
     return np.stack([look_at_rotation(v, a) for v, a in zip(vs, angles)])
 
 
+def render_views(renderer: object, Rs: np.ndarray, ds: np.ndarray, patch: PatchSpec, desc: str = "") -> dict[str, np.ndarray]:
+    """Renders the renderer's current mesh at rotations ``Rs`` (N, 3, 3) and distances ``ds``
+    (N,) on the optical axis, and cuts the patches: ``rgb`` (N, 3, S, S) uint8, ``depth``
+    (N, 1, S, S) float16, ``mask`` (N, 1, S, S) bool."""
+    side = patch.size * patch.render_scale
+    rgb, depth, mask = [], [], []
+    for R, d in tqdm(zip(Rs, ds), total=len(Rs), desc=desc, leave=False, disable=not desc):
+        t = np.array([0.0, 0.0, float(d)])
+        half = LINEMOD_K[0, 0] * patch.cube / 2 / d
+        K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+        p = extract(renderer.render(K, R, t), t, patch.cube, patch.size)
+        rgb.append(np.round(p.rgb * 255).astype(np.uint8))
+        depth.append(p.depth.astype(np.float16))
+        mask.append(p.mask)
+    return {"rgb": np.stack(rgb), "depth": np.stack(depth), "mask": np.stack(mask)}
+
+
 def render_patches(
-    renderer: object,
+    renderer: object | None,
     meshes: Sequence[trimesh.Trimesh],
     rotations: Sequence[np.ndarray],
     distances: Sequence[np.ndarray],
     patch: PatchSpec,
     desc: str,
+    workers: int = 1,
 ) -> dict[str, np.ndarray]:
     """Renders every mesh at its rotations and distances and cuts the patches.
 
     Args:
-        renderer: a :class:`tripose.render.renderer.Renderer` of side ``size * render_scale``.
+        renderer: a :class:`tripose.render.renderer.Renderer` of side ``size * render_scale``
+            (unused, and may be None, with ``workers > 1``).
         meshes: the objects, metres.
         rotations: per object, (N_o, 3, 3) object-to-camera rotations.
         distances: per object, (N_o,) distances of the object centre on the optical axis.
+        workers: render processes; above 1, spawned workers with their own OpenGL contexts
+            (:mod:`tripose.render.pool`) render chunks of views, with the same output.
 
     Returns:
         Arrays as in :class:`SampleSet`.
     """
-    side = patch.size * patch.render_scale
-    rgb, depth, mask, obj, quat = [], [], [], [], []
-    for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
-        renderer.set_mesh(mesh)
-        for R, d in tqdm(zip(Rs, ds), total=len(Rs), desc=f"render {desc} obj {o}", leave=False):
-            t = np.array([0.0, 0.0, float(d)])
-            half = LINEMOD_K[0, 0] * patch.cube / 2 / d
-            K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
-            p = extract(renderer.render(K, R, t), t, patch.cube, patch.size)
-            rgb.append(np.round(p.rgb * 255).astype(np.uint8))
-            depth.append(p.depth.astype(np.float16))
-            mask.append(p.mask)
-        obj.append(np.full(len(Rs), o, np.int64))
-        quat.append(matrix_to_quaternion(Rs).astype(np.float32))
-    return {
-        "rgb": np.stack(rgb), "depth": np.stack(depth), "mask": np.stack(mask),
-        "obj": np.concatenate(obj), "q": np.concatenate(quat),
-    }
+    if workers > 1:
+        from tripose.render.pool import render_in_workers
+
+        chunks = render_in_workers(meshes, rotations, distances, patch.size * patch.render_scale,
+                                   partial(render_views, patch=patch), workers, desc)
+        per_obj = [{k: np.concatenate([c[k] for c in cs]) for k in cs[0]} for cs in chunks]
+    else:
+        per_obj = []
+        for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
+            renderer.set_mesh(mesh)
+            per_obj.append(render_views(renderer, Rs, ds, patch, f"render {desc} obj {o}"))
+    out = {k: np.concatenate([a[k] for a in per_obj]) for k in ("rgb", "depth", "mask")}
+    out["obj"] = np.concatenate([np.full(len(Rs), o, np.int64) for o, Rs in enumerate(rotations)])
+    out["q"] = np.concatenate([matrix_to_quaternion(Rs).astype(np.float32) for Rs in rotations])
+    return out
 
 
 #: Identifies the val/test background family in cache keys: bump it when SmoothColour changes.
@@ -189,6 +208,7 @@ def build_sets(
     test: EvalSpec,
     cache_dir: str,
     names: Sequence[str] = ("db", "train", "val", "test"),
+    workers: int = 1,
 ) -> tuple[dict[str, SampleSet], dict[str, bool]]:
     """Prepares (or loads from the cache) the db, train, val and test sets.
 
@@ -198,6 +218,7 @@ def build_sets(
         views, patch, val, test: the set specifications.
         cache_dir: cache folder.
         names: the sets to prepare (e.g. no rendered ``test`` when real frames are the test).
+        workers: render processes (``prepare.workers``); the sets do not depend on it.
 
     Returns:
         ({name: set}, {name: served from cache}).
@@ -240,7 +261,7 @@ def build_sets(
 
             def build(poses=poses, bg_seed=bg_seed, name=name):
                 Rs, ds = poses()
-                a = render_patches(get_renderer(), meshes, Rs, ds, patch, name)
+                a = render_patches(get_renderer() if workers <= 1 else None, meshes, Rs, ds, patch, name, workers)
                 return fill_backgrounds(a, bg_seed) if bg_seed is not None else a
 
             arrays, hits[name] = load_or_build(cache_dir, name, spec, build)

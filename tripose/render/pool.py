@@ -1,0 +1,75 @@
+"""Rendering patches in several worker processes, each with its own OpenGL context.
+
+Worker processes are *spawned*, not forked: an OpenGL context (EGL or OSMesa) does not survive
+a fork, and a forked child would share the parent's. Each worker gets the meshes once (at
+start-up), opens one :class:`tripose.render.renderer.Renderer`, and renders chunks of views that
+the parent hands out; the parent puts the chunks back in order, so the output is the one a
+single process gives, byte for byte (same renderer, same views, same arithmetic).
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import trimesh
+from tqdm.auto import tqdm
+
+#: Views per task: large enough to amortise the hand-off, small enough to balance the workers.
+CHUNK = 48
+
+_worker: dict = {}
+
+
+def _init(meshes: Sequence[trimesh.Trimesh], side: int) -> None:
+    from tripose.render.renderer import Renderer
+
+    _worker.update(meshes=meshes, renderer=Renderer(side, side), current=None)
+
+
+def _run(task: tuple[int, np.ndarray, np.ndarray, Callable]) -> dict[str, np.ndarray]:
+    o, Rs, ds, render_views = task
+    if _worker["current"] != o:
+        _worker["renderer"].set_mesh(_worker["meshes"][o])
+        _worker["current"] = o
+    return render_views(_worker["renderer"], Rs, ds)
+
+
+def render_in_workers(
+    meshes: Sequence[trimesh.Trimesh],
+    rotations: Sequence[np.ndarray],
+    distances: Sequence[np.ndarray],
+    side: int,
+    render_views: Callable[[object, np.ndarray, np.ndarray], dict[str, np.ndarray]],
+    workers: int,
+    desc: str = "render",
+) -> list[list[dict[str, np.ndarray]]]:
+    """Renders every object's views in ``workers`` spawned processes.
+
+    Args:
+        meshes: the objects.
+        rotations, distances: per object, (N_o, 3, 3) rotations and (N_o,) distances.
+        side: renderer side in pixels.
+        render_views: ``(renderer, Rs, ds) -> arrays``, a module-level function (it is pickled),
+            run in the workers with the object's mesh set.
+        workers: processes (>= 2; one process needs no pool).
+
+    Returns:
+        Per object, its chunks' arrays in view order.
+    """
+    if workers < 2:
+        raise ValueError(f"render_in_workers needs >= 2 workers, got {workers}")
+    tasks = [
+        (o, Rs[i: i + CHUNK], ds[i: i + CHUNK], render_views)
+        for o, (Rs, ds) in enumerate(zip(rotations, distances)) for i in range(0, len(Rs), CHUNK)
+    ]
+    out: list[list] = [[] for _ in meshes]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
+                             initargs=(list(meshes), side)) as pool:
+        # map keeps the task order; chunks of one object are contiguous, so appending restores it.
+        results = pool.map(_run, tasks)
+        for (o, Rs, *_), arrays in tqdm(zip(tasks, results), total=len(tasks), desc=f"render {desc} ({workers} workers)",
+                                        leave=False):
+            out[o].append(arrays)
+    return out
