@@ -207,8 +207,6 @@ def test_empty_mesh_file(tmp_path):
         MeshObjects(tmp_path).meshes()
 
 
-@pytest.mark.xfail(strict=True, reason="needs a finite-vertex check in tripose/render/mesh.py load_mesh (render/ is "
-                   "another engineer's; see docs/hostile-inputs.md)")
 def test_mesh_with_nan_vertices(tmp_path):
     from tripose.data.meshes import MeshObjects
 

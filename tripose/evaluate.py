@@ -37,6 +37,7 @@ from tripose.run_dir import (
     cpu_bf16,
     find_checkpoint,
     load_network,
+    read_overrides,
 )
 from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
@@ -159,7 +160,12 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
 
 
 if __name__ == "__main__":
+    from tripose.overrides import check_overrides
+
     try:
+        # A mistyped key gets the nearest one; the run's own overrides make its data group's keys valid.
+        own, overrides = parse_args(sys.argv[1:])
+        check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
         main()
     except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line, no traceback
         raise SystemExit(f"tripose.evaluate: {e}") from None

@@ -146,4 +146,9 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
+    import sys
+
+    from tripose.overrides import exit_on_bad_overrides
+
+    exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key: the nearest one, before Hydra starts
     main()

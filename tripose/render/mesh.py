@@ -28,6 +28,9 @@ def load_mesh(path: str | Path, scale: float = 1.0, color: tuple[int, int, int] 
         raise ValueError(f"could not read mesh {path}: {e}") from e
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh {path} has no triangles")
+    bad = ~np.isfinite(mesh.vertices).all(axis=1)
+    if bad.any():  # would render nothing, or garbage, and make every size check read NaN
+        raise ValueError(f"mesh {path} has {int(bad.sum())} vertices with non-finite (NaN/inf) coordinates")
     mesh.apply_scale(scale)
     visual = mesh.visual
     if isinstance(visual, trimesh.visual.TextureVisuals):
