@@ -165,7 +165,8 @@ if __name__ == "__main__":
     try:
         # A mistyped key gets the nearest one; the run's own overrides make its data group's keys valid.
         own, overrides = parse_args(sys.argv[1:])
-        check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
+        if overrides:
+            check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
         main()
     except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line, no traceback
         raise SystemExit(f"tripose.evaluate: {e}") from None

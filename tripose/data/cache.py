@@ -103,7 +103,7 @@ def load_or_build(
         problem = check_entry(path, spec)
         if problem is None:
             try:
-                with np.load(path) as z:
+                with np.load(path, allow_pickle=False) as z:  # data only, never pickled objects
                     arrays = {k: z[k] for k in z.files}
                 manifest = json.loads(path.with_suffix(".json").read_text())
                 if _arrays_info(arrays) == manifest["arrays"]:

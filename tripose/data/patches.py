@@ -63,6 +63,23 @@ def cube_window(K: np.ndarray, center: np.ndarray, cube: float) -> tuple[float, 
     return u - hx, v - hy, u + hx, v + hy
 
 
+def _source_box(M: np.ndarray, big: int, shape: tuple[int, int], margin: int = 2) -> tuple[int, int, int, int]:
+    """Integer source box (x0, y0, x1, y1), inside the image, that holds every pixel the warp by
+    ``M`` (output pixel -> source pixel) of a ``big`` x ``big`` output reads; at least 1x1.
+
+    The corners' images bound a homography's image of the square (the window never reaches the
+    horizon), and ``margin`` covers the bilinear neighbours.
+    """
+    corners = M @ np.array([[0.0, big, 0.0, big], [0.0, 0.0, big, big], [1.0, 1.0, 1.0, 1.0]])
+    xy = corners[:2] / corners[2]
+    h, w = shape
+    x0 = int(np.clip(np.floor(xy[0].min()) - margin, 0, w - 1))
+    y0 = int(np.clip(np.floor(xy[1].min()) - margin, 0, h - 1))
+    x1 = int(np.clip(np.ceil(xy[0].max()) + margin + 1, x0 + 1, w))
+    y1 = int(np.clip(np.ceil(xy[1].max()) + margin + 1, y0 + 1, h))
+    return x0, y0, x1, y1
+
+
 def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, rotate: np.ndarray | None = None) -> RawPatch:
     """Cuts the ``cube``-metre cube around ``center`` out of ``view`` as a ``size`` patch.
 
@@ -83,18 +100,11 @@ def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, r
     """
     K = np.asarray(view.K, np.float64)
     center = np.asarray(center, np.float64)
-    depth = view.depth.astype(np.float32)
     H = np.eye(3)  # new-image pixel -> source pixel
     if rotate is not None:
         Rc = np.asarray(rotate, np.float64)
         center = Rc @ center
-        Kinv = np.linalg.inv(K)
-        H = K @ Rc.T @ Kinv
-        # A source pixel's point z * K^-1 (u, v, 1) has depth z * (Rc K^-1 (u, v, 1))_z after the turn.
-        h, w = depth.shape
-        uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        r = Rc[2] @ Kinv
-        depth = (depth * (r[0] * uu + r[1] * vv + r[2])).astype(np.float32)
+        H = K @ Rc.T @ np.linalg.inv(K)
     if center[2] <= cube / 2:
         raise ValueError(f"object centre at z={center[2]:.3f} m is inside the near half of the cube")
     u0, v0, u1, v1 = cube_window(K, center, cube)
@@ -103,18 +113,29 @@ def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, r
     sx, sy = big / (u1 - u0), big / (v1 - v0)
     # Output pixel centre j sits at continuous input coordinate u0 + (j + 0.5) / s.
     M = H @ np.array([[1 / sx, 0.0, u0 + 0.5 / sx], [0.0, 1 / sy, v0 + 0.5 / sy], [0.0, 0.0, 1.0]])
+    # Only the source pixels under the window are read: convert and re-measure just those (the
+    # whole frame cost 2-3x the warp itself), by shifting M onto that part of the image.
+    x0, y0, x1, y1 = _source_box(M, big, view.depth.shape)
+    M = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]]) @ M
+    depth = view.depth[y0:y1, x0:x1].astype(np.float32)
+    if rotate is not None:
+        # A source pixel's point z * K^-1 (u, v, 1) has depth z * (Rc K^-1 (u, v, 1))_z after the turn.
+        r = Rc[2] @ np.linalg.inv(K)
+        uu = np.arange(x0, x1, dtype=np.float64)[None, :]
+        vv = np.arange(y0, y1, dtype=np.float64)[:, None]
+        depth = (depth * (r[0] * uu + r[1] * vv + r[2])).astype(np.float32)
 
     def warp(img: np.ndarray, flags: int) -> np.ndarray:
         return cv2.warpPerspective(
             img, M, (big, big), flags=flags | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
 
-    rgb = warp(view.rgb.astype(np.float32) / 255.0, cv2.INTER_LINEAR)
+    rgb = warp(view.rgb[y0:y1, x0:x1].astype(np.float32) / 255.0, cv2.INTER_LINEAR)
     valid = (depth > 0).astype(np.float32)
     # Nearest for depth: bilinear across a depth edge invents surfaces that do not exist.
     d = warp(depth, cv2.INTER_NEAREST)
     vd = warp(valid, cv2.INTER_NEAREST)
-    m = warp(view.mask.astype(np.float32), cv2.INTER_NEAREST)
+    m = warp(view.mask[y0:y1, x0:x1].astype(np.float32), cv2.INTER_NEAREST)
     area = lambda img: cv2.resize(img, (size, size), interpolation=cv2.INTER_AREA) if k > 1 else img  # noqa: E731
     rgb, m = area(rgb), area(m)
     dsum, vsum = area(d * vd), area(vd)
