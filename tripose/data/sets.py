@@ -26,6 +26,7 @@ from tripose.geometry.sampling import (
     inplane_angles,
     random_hemisphere_viewpoints,
 )
+from tripose.render.settings import render_settings
 
 
 @dataclass(frozen=True)
@@ -235,7 +236,7 @@ def build_sets(
         return renderer
 
     n = len(meshes)
-    base = {"objects": objects_key, "patch": asdict(patch)}
+    base = {"objects": objects_key, "patch": asdict(patch), "render": render_settings()}
     d0 = views.distance
 
     def grid(level: int, inplane: bool):

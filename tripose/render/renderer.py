@@ -36,8 +36,31 @@ if not hasattr(np, "infty"):  # pyrender 0.1.45 still uses the alias numpy 2 rem
     np.infty = np.inf  # type: ignore[attr-defined]
 import pyrender  # noqa: E402  (must follow the platform choice)
 
+from tripose.render.settings import AMBIENT, LIGHT, MSAA_SAMPLES
+
 # OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z backward).
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0])
+
+
+def _install_msaa_samples() -> None:
+    """Makes pyrender allocate its multisample buffers with ``MSAA_SAMPLES`` samples
+    (:mod:`tripose.render.settings`).
+
+    pyrender 0.1.45 has no option for it; its renderer module calls the GL function by the name
+    it imported, so replacing that one name changes the sample count and nothing else.
+    """
+    import pyrender.renderer as pr
+
+    gl_storage = getattr(pr.glRenderbufferStorageMultisample, "tripose_original", pr.glRenderbufferStorageMultisample)
+
+    def storage(target, samples, internalformat, width, height):
+        return gl_storage(target, MSAA_SAMPLES, internalformat, width, height)
+
+    storage.tripose_original = gl_storage
+    pr.glRenderbufferStorageMultisample = storage
+
+
+_install_msaa_samples()
 
 
 @dataclass
@@ -104,11 +127,13 @@ class Renderer:
         light: intensity of the directional light attached to the camera.
     """
 
-    def __init__(self, width: int, height: int, ambient: float = 0.35, light: float = 3.0) -> None:
+    def __init__(self, width: int, height: int, ambient: float = AMBIENT, light: float = LIGHT) -> None:
         self.width, self.height = int(width), int(height)
         self._r: pyrender.OffscreenRenderer | None = _offscreen(self.width, self.height)
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[ambient] * 3)
-        self._cam_node = None
+        # One camera node, re-aimed per view: adding and removing nodes costs more than drawing.
+        self._cam = pyrender.IntrinsicsCamera(fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=0.01, zfar=20.0)
+        self._cam_node = self._scene.add(self._cam)
         self._light = pyrender.DirectionalLight(color=np.ones(3), intensity=light)
         self._light_node = self._scene.add(self._light)
         self._mesh_node = None
@@ -141,15 +166,12 @@ class Renderer:
         """
         if self._mesh_node is None:
             raise RuntimeError("Renderer.render called before set_mesh")
-        cam = pyrender.IntrinsicsCamera(
-            fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], znear=0.01, zfar=20.0
-        )
+        self._cam.fx, self._cam.fy, self._cam.cx, self._cam.cy = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]),
+                                                                  float(K[1, 2]))
         pose = np.eye(4)
         pose[:3, :3] = R.T @ _CV_TO_GL
         pose[:3, 3] = -R.T @ t
-        if self._cam_node is not None:
-            self._scene.remove_node(self._cam_node)
-        self._cam_node = self._scene.add(cam, pose=pose)
+        self._scene.set_pose(self._cam_node, pose)
         self._scene.set_pose(self._light_node, pose)
         if self._r is None:
             raise RuntimeError("Renderer.render called after close")
