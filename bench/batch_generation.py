@@ -92,7 +92,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter)
     roll = jitter(batch, sampler.generator)
     a, p, k, _, _ = sampler.sample(batch, roll)
-    rgb = torch.index_select(train.rgb, 0, a).float() / 255
+    rgb = torch.index_select(train.rgb, 0, a)  # uint8, as make_batch hands it to the roll
     depth, mask = torch.index_select(train.depth, 0, a).float(), torch.index_select(train.mask, 0, a)
     rgb_r, depth_r, mask_r, _ = rotate_patches(rgb, depth, mask, roll)
     filled = noise.fill_batch(rgb_r, depth_r, mask_r)
@@ -105,9 +105,10 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
 
     calls = [
         ("triplet sampling (nearest template to the rolled pose)", lambda: sampler.sample(batch, roll)),
-        ("gather anchors (uint8/float16 -> float32)", lambda: (torch.index_select(train.rgb, 0, a).float() / 255,
-                                                               torch.index_select(train.depth, 0, a).float())),
-        ("in-plane roll (grid_sample, 3 bilinear + 1 nearest planes)", lambda: rotate_patches(rgb, depth, mask, roll)),
+        ("gather anchors (uint8 colour, float16 depth -> float32)", lambda: (torch.index_select(train.rgb, 0, a),
+                                                                             torch.index_select(train.depth, 0, a).float())),
+        ("in-plane roll (OpenCV warps per patch: uint8 colour bilinear, depth/mask nearest; colour -> float32)",
+         lambda: rotate_patches(rgb, depth, mask, roll)),
         ("fractal noise: 4 octaves x 4 planes", lambda: noise.sample(batch, 64)),
         ("fill (kornia call, lerp into the packed planes)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
         ("format anchors + copy 600 template patches", pack_out),

@@ -107,10 +107,40 @@ def test_gradient_noise_matches_the_per_pixel_definition():
 
 
 def test_fractal_is_the_gain_weighted_sum_of_octaves():
-    f = FractalNoise(base_cells=2, octaves=3, gain=0.5, min_span=1.0, seed=0)
+    f = FractalNoise(base_cells=2, octaves=3, gain=0.5, min_span=1.0, seed=0, bank=0)  # every field fresh
     g = torch.Generator().manual_seed(0)
     want = sum(0.5**o * gradient_noise((2, 4, 32, 32), 2 * 2**o, g) for o in range(3))
     got = f.sample(2, 32)["values"]
     # min_span=1 stretches each plane to exactly [0, 1]: compare after the same min-max map.
     mn, mx = want.amin(dim=(2, 3), keepdim=True), want.amax(dim=(2, 3), keepdim=True)
     assert torch.allclose(got, (want - mn) / (mx - mn + 1e-6), atol=1e-4)
+
+
+def _unit(x: torch.Tensor) -> torch.Tensor:
+    mn, mx = x.amin(dim=(-2, -1), keepdim=True), x.amax(dim=(-2, -1), keepdim=True)
+    return (x - mn) / (mx - mn + 1e-6)
+
+
+def test_fractal_bank_draws_flipped_reordered_restretched_fields_and_turns_over():
+    f = FractalNoise(min_span=1.0, seed=0, bank=2, refresh=0.25)
+    v = f.sample(8, 32)["values"]
+    bank = _unit(f._fields.reshape(-1, 32, 32))  # 16 fields x 4 planes
+    variants = torch.stack([t for b in bank for t in (b, b.flip(-1), b.flip(-2), b.flip(-1).flip(-2),
+                                                        b.mT, b.flip(-1).mT, b.flip(-2).mT, b.flip(-1).flip(-2).mT)])
+    for plane in _unit(v).reshape(-1, 32, 32):  # every background plane is a flip/transpose of a bank plane
+        assert (variants - plane).abs().amax(dim=(1, 2)).min() < 1e-4
+    before = f._fields.clone()
+    f.sample(8, 32)
+    changed = (f._fields != before).flatten(1).any(dim=1)
+    assert int(changed.sum()) == 2  # refresh 0.25 of a batch of 8: two fields redrawn per call
+    f.reset()
+    assert f._fields is None
+    # Reseeded and reset, a noise replays its draws (what an epoch's start does).
+    f.generator.manual_seed(5)
+    f.reset()
+    a = f.sample(8, 32)["values"]
+    f.generator.manual_seed(5)
+    f.reset()
+    assert torch.equal(a, f.sample(8, 32)["values"])
+    with pytest.raises(ValueError, match="noise.bank"):
+        FractalNoise(bank=-1)

@@ -104,6 +104,10 @@ class BackgroundNoise(AugmentationBase2D):
         seed: seed of the noise's own generator.
     """
 
+    #: Whether :meth:`draw` always returns values in [0, 1]: the filled planes then need no
+    #: clamping (a full pass over the batch), the patches' own values being in [0, 1] too.
+    draws_in_unit_range = False
+
     def __init__(self, seed: int = 0) -> None:
         super().__init__(p=1.0, same_on_batch=False, keepdim=False)
         self.generator = torch.Generator().manual_seed(int(seed))
@@ -113,6 +117,10 @@ class BackgroundNoise(AugmentationBase2D):
 
     def draw(self, params: dict[str, torch.Tensor], x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         raise NotImplementedError
+
+    def reset(self) -> None:
+        """Drops any state carried from call to call (called at each epoch's start, with the
+        generator's reseeding, so that an epoch's draws depend on its seed alone)."""
 
     def generate_parameters(self, batch_shape: tuple[int, ...]) -> dict[str, torch.Tensor]:
         if len(batch_shape) != 4 or batch_shape[1] != 5:
@@ -130,7 +138,8 @@ class BackgroundNoise(AugmentationBase2D):
         m = mask.to(input.dtype)
         torch.lerp(bg_rgb, rgb, m, out=out[:, :3])
         torch.lerp(bg_depth, depth, m, out=out[:, 3:4])
-        out[:, :4].clamp_(0, 1)
+        if not self.draws_in_unit_range:
+            out[:, :4].clamp_(0, 1)
         out[:, 4:] = input[:, 4:]
         return out
 
@@ -153,6 +162,8 @@ class NoBackground(BackgroundNoise):
 class WhiteNoise(BackgroundNoise):
     """``noise=white``: uniform [0, 1] per pixel, per colour plane, and for depth."""
 
+    draws_in_unit_range = True  # torch.rand
+
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
         return {"values": torch.rand((batch, 4, size, size), generator=self.generator)}
 
@@ -172,9 +183,21 @@ class FractalNoise(BackgroundNoise):
         octaves: number of octaves.
         gain: amplitude factor from one octave to the next.
         min_span: smallest value range of a plane after stretching.
+        bank: 0 draws every background's octaves afresh (the octaves are ~30% of a batch's
+            time); ``n`` keeps ``n`` batches' worth of octave fields and redraws a ``refresh``
+            share of a batch each call. Each background is then a random field of the bank in
+            one of its 8 flips/transposes and 24 channel orders, with its own contrast
+            stretch, so no two backgrounds repeat, and no field lives longer than a few
+            steps (bank / refresh calls on average). Emptied at each epoch's start.
+        refresh: share of a batch's fields redrawn per call when ``bank > 0``.
     """
 
-    def __init__(self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0) -> None:
+    draws_in_unit_range = True  # each plane stretched onto a sub-range of [0, 1] (up to rounding)
+
+    def __init__(
+        self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0,
+        bank: int = 2, refresh: float = 0.25,
+    ) -> None:
         super().__init__(seed)
         if base_cells < 1:
             raise ValueError(f"noise.base_cells must be >= 1, got {base_cells}")
@@ -184,8 +207,15 @@ class FractalNoise(BackgroundNoise):
             raise ValueError(f"noise.gain must be in (0, 1], got {gain}")
         if not 0 < min_span <= 1:
             raise ValueError(f"noise.min_span must be in (0, 1], got {min_span}")
+        if bank < 0 or not 0 < refresh <= 1:
+            raise ValueError(f"noise.bank must be >= 0 and noise.refresh in (0, 1], got {bank}, {refresh}")
         self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
+        self.bank, self.refresh = bank, refresh
         self._cached: dict[int, tuple] = {}
+        self._fields: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        self._fields = None
 
     def _weights(self, size: int) -> tuple[list[int], torch.Tensor, torch.Tensor, torch.Tensor]:
         """Lattice sizes and the octaves' stacked weights for ``size``-pixel patches, built once.
@@ -201,6 +231,32 @@ class FractalNoise(BackgroundNoise):
         return self._cached[size]
 
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
+        if not self.bank:
+            return {"values": _stretch(self._octave_sum(batch, size), self.generator, self.min_span)}
+        g, n = self.generator, self.bank * batch
+        if self._fields is None or self._fields.shape[0] != n or self._fields.shape[-1] != size:
+            self._fields = self._octave_sum(n, size)
+        else:
+            k = max(1, round(self.refresh * batch))
+            self._fields[torch.randperm(n, generator=g)[:k]] = self._octave_sum(k, size)
+        # A field, a channel order and one of the 8 flips/transposes per background: gathered
+        # plane by plane, one group of backgrounds per flip (each plane is copied once).
+        pick = torch.randint(n, (batch, 1), generator=g) * 4 + torch.argsort(torch.rand((batch, 4), generator=g), dim=1)
+        code = torch.randint(8, (batch,), generator=g)  # bit 0: flip x, bit 1: flip y, bit 2: transpose
+        planes = self._fields.view(n * 4, size, size)
+        v = torch.empty((batch, 4, size, size))
+        for c in range(8):
+            rows = (code == c).nonzero().squeeze(1)
+            if len(rows) == 0:
+                continue
+            w = torch.index_select(planes, 0, pick[rows].flatten()).view(len(rows), 4, size, size)
+            w = w.flip(-1) if c & 1 else w
+            w = w.flip(-2) if c & 2 else w
+            v.index_copy_(0, rows, w.transpose(-1, -2) if c & 4 else w)
+        return {"values": _stretch(v, g, self.min_span)}
+
+    def _octave_sum(self, batch: int, size: int) -> torch.Tensor:
+        """(batch, 4, S, S) sums of the octaves' gradient noise, before the contrast stretch."""
         # All octaves in one pair of matrix products: the lattices sit side by side (block
         # diagonal) and each octave's gain is folded into its left-hand weights only.
         cells, Wl, Wgl, right = self._weights(size)
@@ -219,8 +275,7 @@ class FractalNoise(BackgroundNoise):
         # (W g) gx Wg^T + (Wg g) gy W^T = [(W g) gx | (Wg g) gy] [Wg | W]^T: the wide product,
         # which dominates, done once over both terms.
         left_t = torch.cat([gxT @ Wl.T, gyT @ Wgl.T], dim=-2)  # (B, 4, 2N, S)
-        total = (left_t.mT @ right).mul_(math.sqrt(2))
-        return {"values": _stretch(total, self.generator, self.min_span)}
+        return (left_t.mT @ right).mul_(math.sqrt(2))
 
     def draw(self, params, x):
         v = params["values"]

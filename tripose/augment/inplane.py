@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import math
 
+import cv2
+import numpy as np
 import torch
-import torch.nn.functional as F
-from kornia.geometry import create_meshgrid
 
 from tripose.geometry.quaternion import quaternion_multiply
 
@@ -37,19 +37,27 @@ def rotate_pose(q: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
     return quaternion_multiply(z_quaternion(angle.to(q.dtype)), q)
 
 
-def _sampling_grid(angle: torch.Tensor, size: int) -> torch.Tensor:
-    """(B, S, S, 2) normalised source coordinates of a roll by ``angle`` about the patch centre.
+def _inverse_maps(angle: torch.Tensor, size: int) -> np.ndarray:
+    """(B, 2, 3) affine maps output pixel -> source pixel of a roll by ``angle`` about the centre.
 
     An output pixel p comes from A^T (p - c) + c, with A the 2-D rotation by ``angle`` (the
     upper-left block of Rz(angle), since image x runs right and y down like the camera's: the
-    convention of :func:`rotate_pose`). With corner-aligned normalised coordinates the centre
-    is 0 and both axes share one scale, so the map is A^T itself. Built directly rather than
-    by ``affine_grid``'s batched product, which cost a third of the whole roll.
+    convention of :func:`rotate_pose`) and c = ((S - 1) / 2, (S - 1) / 2) the patch centre.
     """
-    base = create_meshgrid(size, size, normalized_coordinates=True)[0]  # (S, S, 2) as (x, y)
-    x, y = base[..., 0], base[..., 1]
-    c, s = torch.cos(angle).float()[:, None, None], torch.sin(angle).float()[:, None, None]
-    return torch.stack([c * x + s * y, c * y - s * x], dim=-1)
+    a = angle.double().numpy()
+    c, s = np.cos(a), np.sin(a)
+    c0 = (size - 1) / 2
+    return np.stack([np.stack([c, s, c0 - (c + s) * c0], -1), np.stack([-s, c, c0 - (c - s) * c0], -1)], 1)
+
+
+def _warp(planes: np.ndarray, maps: np.ndarray, flags: int) -> np.ndarray:
+    """Warps each (S, S[, C]) image of ``planes`` (B, S, S[, C <= 4]) by its inverse map; zeros outside."""
+    out = np.empty_like(planes)
+    size = planes.shape[1]
+    for i in range(len(planes)):
+        cv2.warpAffine(planes[i], maps[i], (size, size), dst=out[i], flags=flags | cv2.WARP_INVERSE_MAP,
+                       borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out
 
 
 def rotate_patches(
@@ -64,24 +72,39 @@ def rotate_patches(
     Colour is resampled bilinearly; depth, mask and normals with nearest neighbours, so that
     no depth value or normal is invented by blending the object with the background.
 
+    OpenCV warps each patch, all of a pixel's channels at once with fixed-point coordinates,
+    colour as uint8: about 1.5x faster than one batched ``grid_sample``, which computed
+    interpolation weights per pixel and plane (one tiled ``remap`` per channel and a tiled
+    channels-last ``remap`` were both slower: transposition and allocation ate their gain).
+
     Args:
-        rgb: (B, 3, S, S) colour in [0, 1].
+        rgb: (B, 3, S, S) colour, uint8 or float in [0, 1] (uint8 is rolled as such: a quarter
+            of the bytes to move, and no precision lost that the stored patches have).
         depth: (B, 1, S, S) normalised depth (1 = far).
         mask: (B, 1, S, S) bool object pixels.
         angle: (B,) radians.
         normals: optional (B, 3, S, S) camera-frame unit normals (0 where unknown).
 
     Returns:
-        (rgb, depth, mask, normals) rotated; normals None when not given.
+        (rgb float32 in [0, 1], depth, mask, normals) rotated, contiguous; normals None when
+        not given.
     """
-    grid = _sampling_grid(angle, rgb.shape[-1])  # one grid for both passes
-    rgb_r = F.grid_sample(rgb.float(), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    b, _, size, _ = rgb.shape
+    maps = _inverse_maps(angle, size)
+    src = rgb if rgb.dtype == torch.uint8 else rgb.float()
+    rolled = torch.from_numpy(_warp(src.permute(0, 2, 3, 1).contiguous().numpy(), maps, cv2.INTER_LINEAR))
+    rgb_r = torch.empty((b, 3, size, size), dtype=torch.float32)
+    rgb_r.copy_(rolled.permute(0, 3, 1, 2))
+    rgb_r.div_(255) if rgb.dtype == torch.uint8 else rgb_r.clamp_(0, 1)
     # Nearest-neighbour fields in one pass. Depth and mask share a plane, (1 - depth) + 2 mask:
-    # padding (0) then means far background, and depth keeps float32's spacing in [2, 3], 2.4e-7
-    # of the cube (0.1 um in a 40 cm cube).
+    # the zero border then means far background, and depth keeps float32's spacing in [2, 3],
+    # 2.4e-7 of the cube (0.1 um in a 40 cm cube).
     field = (1 - depth.float()).add_(mask, alpha=2)
-    fields = field if normals is None else torch.cat([field, normals.float()], dim=1)
-    out = F.grid_sample(fields, grid, mode="nearest", padding_mode="zeros", align_corners=True)
+    if normals is None:
+        out = torch.from_numpy(_warp(field[:, 0].contiguous().numpy(), maps, cv2.INTER_NEAREST))[:, None]
+    else:
+        fields = torch.cat([field, normals.float()], dim=1).permute(0, 2, 3, 1).contiguous()
+        out = torch.from_numpy(_warp(fields.numpy(), maps, cv2.INTER_NEAREST)).permute(0, 3, 1, 2).contiguous()
     mask_r = out[:, :1] > 1.5
     depth_r = (1 - out[:, :1]).add_(mask_r, alpha=2)
     normals_r = None
@@ -90,7 +113,7 @@ def rotate_patches(
         c, s = torch.cos(angle)[:, None, None], torch.sin(angle)[:, None, None]
         nx, ny = n[:, 0], n[:, 1]
         normals_r = torch.stack([c * nx - s * ny, s * nx + c * ny, n[:, 2]], dim=1)
-    return rgb_r.clamp(0, 1), depth_r, mask_r, normals_r
+    return rgb_r, depth_r.contiguous(), mask_r.contiguous(), normals_r
 
 
 class InplaneJitter:

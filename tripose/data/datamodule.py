@@ -57,6 +57,11 @@ class TripletBatches(IterableDataset):
             raise ValueError(f"data.p_real_background must be in [0, 1], got {p_real_background}")
         self.p_real_background = p_real_background
         self._real_idx = train.real.nonzero().squeeze(1)
+        # The training colour, channels-last in memory (same tensor values, converted in place
+        # rather than copied): anchors are then gathered pixel-interleaved, the layout the
+        # in-plane roll's OpenCV warps take, saving a transposition per batch.
+        train.rgb = train.rgb.contiguous(memory_format=torch.channels_last)
+        self._rgb_hwc = train.rgb.permute(0, 2, 3, 1)
         # Templates never change, so their input planes are built once (float16, about 2 bytes per
         # plane and pixel); anchors' depend on the fill and are built every step.
         normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
@@ -74,6 +79,8 @@ class TripletBatches(IterableDataset):
         epoch, rank = self.position() if self.position is not None else (self._epochs_run, 0)
         self._epochs_run += 1
         reseed(self._streams, epoch, rank)
+        if self.background is not None:
+            self.background.reset()  # e.g. the fractal noise's field bank: an epoch draws from its seed alone
         for _ in range(self.steps):
             yield self.make_batch()
 
@@ -88,10 +95,13 @@ class TripletBatches(IterableDataset):
         a, p, k, _, q_a = self.sampler.sample(self.batch, roll)
         tr, db = self.train, self.db
         # index_select copies whole rows; plain indexing went through a per-element kernel (3x slower).
-        rgb_a = torch.index_select(tr.rgb, 0, a).float().div_(255)
+        # uint8 (the roll moves a quarter of the bytes), (B, 3, S, S) stored channels-last.
+        rgb_a = torch.index_select(self._rgb_hwc, 0, a).permute(0, 3, 1, 2)
         depth_a, mask_a = torch.index_select(tr.depth, 0, a).float(), torch.index_select(tr.mask, 0, a)
         if roll is not None:  # roll before filling, so the corners it uncovers get background too
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
+        else:
+            rgb_a = rgb_a.float().div_(255)
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         if self.p_real_background > 0 and len(self._real_idx):

@@ -174,7 +174,7 @@ RGB_NORMS = ("patch", "fixed")
 _FIXED_MEAN, _FIXED_STD = 0.5, 0.29
 
 
-def normalize_rgb(rgb: torch.Tensor, mode: str = "patch") -> torch.Tensor:
+def normalize_rgb(rgb: torch.Tensor, mode: str = "patch", out: torch.Tensor | None = None) -> torch.Tensor:
     """Colour as the network sees it.
 
     ``"patch"`` standardises each patch over its own pixels (:func:`standardize_rgb`), which makes
@@ -186,14 +186,16 @@ def normalize_rgb(rgb: torch.Tensor, mode: str = "patch") -> torch.Tensor:
     Args:
         rgb: (B, 3, S, S) colour in [0, 1].
         mode: one of :data:`RGB_NORMS`.
+        out: optional (B, 3, S, S) tensor to write into.
 
     Returns:
-        (B, 3, S, S) normalised colour.
+        (B, 3, S, S) normalised colour (``out`` when given).
     """
     if mode == "patch":
-        return standardize_rgb(rgb)
+        return standardize_rgb(rgb) if out is None else out.copy_(standardize_rgb(rgb))
     if mode == "fixed":
-        return (rgb - _FIXED_MEAN) / _FIXED_STD
+        # (rgb - mean) / std, in two in-place passes over the output and no temporary.
+        return torch.sub(rgb, _FIXED_MEAN, out=out).div_(_FIXED_STD)
     raise ValueError(f"patch.rgb_norm: unknown mode {mode!r}; choose from {list(RGB_NORMS)}")
 
 
@@ -241,26 +243,26 @@ class InputFormat:
         Returns:
             (B, C, S, S) float32 input (``out`` when given).
         """
-        parts = []
-        for c in self.channels:
+        planes = {"rgb": 3, "depth": 1, "normals": 3}
+        total = sum(planes[c] for c in self.channels)
+        if out is None:
+            out = torch.empty((rgb.shape[0], total, *rgb.shape[-2:]), device=rgb.device)
+        elif out.shape[1] != total:
+            raise ValueError(f"out has {out.shape[1]} planes, the channels {list(self.channels)} make {total}")
+        at = 0
+        for c in self.channels:  # each part written straight into its planes: no temporaries, no stacking
+            dst = out[:, at : at + planes[c]]
             if c == "rgb":
-                parts.append(normalize_rgb(rgb.float(), self.rgb_norm))
+                normalize_rgb(rgb.float(), self.rgb_norm, out=dst)
             elif c == "depth":
-                parts.append(depth.float())
+                dst.copy_(depth)
             else:  # normals; names were checked in __post_init__
                 if normals is None:
                     from tripose.data.normals import normals_from_depth
 
                     normals = normals_from_depth(depth, self.cube)
-                parts.append(normals.float())
-        if out is None:
-            return torch.cat(parts, dim=1)
-        at = 0
-        for p in parts:
-            out[:, at : at + p.shape[1]] = p
-            at += p.shape[1]
-        if at != out.shape[1]:
-            raise ValueError(f"out has {out.shape[1]} planes, the channels {list(self.channels)} make {at}")
+                dst.copy_(normals)
+            at += planes[c]
         return out
 
 
