@@ -58,7 +58,8 @@ def timed_pair(a, b, repeats: int) -> tuple[float, float]:
     return statistics.median(ta), statistics.median(tb)
 
 
-def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth")) -> list[dict]:
+def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth"),
+         noises: tuple[str, ...] = ("none", "white", "fractal", "shapes")) -> list[dict]:
     keep_freed_memory()  # as the training entry point does
     torch.manual_seed(0)
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
@@ -73,7 +74,8 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     step = bare_step(net, loss, opt, x)
 
     rows = []
-    for name, noise in [("none", NoBackground()), ("white", WhiteNoise()), ("fractal", FractalNoise()), ("shapes", Shapes())]:
+    make = {"none": NoBackground, "white": WhiteNoise, "fractal": FractalNoise, "shapes": Shapes}
+    for name, noise in ((n, make[n]()) for n in noises):
         ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
         t_batch, t_step = timed_pair(ds.make_batch, step, repeats)
         rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})

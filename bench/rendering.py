@@ -32,12 +32,37 @@ def main(sizes: tuple[int, ...] = (64, 128), views: int = 300) -> list[dict]:
             r.render_many(mesh, K, poses)
             dt = time.perf_counter() - t
         rows.append({"size": size, "views": views, "views_per_s": views / dt, "faces": len(mesh.faces)})
+    return rows + sets()
+
+
+def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
+    """Whole template sets (db level 2, 7 in-plane angles: 623 views per object) rendered at 128 px
+    and cut into 64 px patches, by one process or by ``render_workers`` spawned processes
+    (their start-up, about a second each, included)."""
+    from tripose.data.sets import PatchSpec, grid_rotations, render_patches
+
+    meshes = ToyObjects(objects, seed=0).meshes()
+    Rs = grid_rotations(2, True, 45.0, 15.0)
+    patch, ds = PatchSpec(size=64, render_scale=2), np.full(len(Rs), 0.6)
+    rows = []
+    for w in workers:
+        t = time.perf_counter()
+        if w == 1:
+            with Renderer(128, 128) as r:
+                render_patches(r, meshes, [Rs] * objects, [ds] * objects, patch, "", 1)
+        else:
+            render_patches(None, meshes, [Rs] * objects, [ds] * objects, patch, "", w)
+        dt = time.perf_counter() - t
+        rows.append({"size": 128, "views": objects * len(Rs), "views_per_s": objects * len(Rs) / dt,
+                     "faces": len(meshes[0].faces), "set_workers": w})
     return rows
 
 
 def report(rows: list[dict]) -> str:
-    lines = ["| patch side (px) | views | views/s | mesh faces |", "|---|---|---|---|"]
-    lines += [f"| {r['size']} | {r['views']} | {r['views_per_s']:.0f} | {r['faces']} |" for r in rows]
+    lines = ["| what | render side (px) | views | views/s | mesh faces |", "|---|---|---|---|---|"]
+    for r in rows:
+        what = f"set with patches, {r['set_workers']} process(es)" if "set_workers" in r else "renderer only"
+        lines.append(f"| {what} | {r['size']} | {r['views']} | {r['views_per_s']:.0f} | {r['faces']} |")
     return "\n".join(lines)
 
 

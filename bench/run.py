@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import statistics
 from pathlib import Path
 
 import torch
@@ -54,14 +55,22 @@ def main() -> None:
         rows = batch_generation.main(300, 20, channels)
         results["batch_generation_" + "_".join(channels)] = rows
         batch_sections.append(batch_generation.report(rows, 300, channels))
-    frac = next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]
+    # The ratio swings by about a point from run to run here: two more fractal runs give its range.
+    reps = [next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]]
+    reps += [batch_generation.main(300, 20, ("rgb", "depth"), ("fractal",))[0]["ratio"] for _ in range(2)]
+    results["batch_generation_fractal_ratio_runs"] = reps
+    frac = statistics.median(reps)
     parts = batch_generation.stages()
     results["batch_generation_stages"] = parts
+    top = sorted(parts, key=lambda r: -r["ms"])[:2]
     sections += ["## Online batch generation vs a training step",
                  f"Target: fractal batch generation for 300 triplets <= 15% of a step. Measured {100 * frac:.1f}% "
-                 f"for `[rgb, depth]`: {_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating "
-                 "with training steps, so both see the same machine (this VM drifts by 20-30%). What bounds it: "
-                 "the in-plane roll (grid_sample) and the noise itself, a third each; see the stages.",
+                 f"for `[rgb, depth]` (median of 3 runs: {', '.join(f'{100 * r:.1f}%' for r in reps)}): "
+                 f"{_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating with training steps, "
+                 "so both see the same machine (this VM drifts by 20-30%). What bounds it now: "
+                 + " and ".join(f"{r['stage'].split(' (')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
+                 "The roll runs as OpenCV warps on uint8 colour, the fractal noise redraws a quarter batch of octave "
+                 "fields per step from a bank of two batches (`noise.bank`), and the rest is gathers and copies.",
                  "Where the fractal batch's time goes (stages measured separately; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]
@@ -77,12 +86,15 @@ def main() -> None:
     results["rendering"] = rr
     v128 = next(r["views_per_s"] for r in rr if r["size"] == 128)
     sections += ["## Rendering", f"Target: >= 300 views/s at 128 px. Measured {v128:.0f}: {_verdict(v128 >= 300)} "
-                 "(pyrender on Mesa llvmpipe, the CPU rasteriser; one renderer reused).", rendering.report(rr)]
+                 "(pyrender on Mesa llvmpipe, the CPU rasteriser; one renderer reused, no 4x MSAA on top of the 2x "
+                 "supersampling, `tripose/render/settings.py`). The set rows render and cut whole sets, with "
+                 "`render_workers` processes (their start-up included).", rendering.report(rr)]
     # --- patches and normals ------------------------------------------------------------------
     pa = patches.main()
     results["patches"] = pa
-    sections += ["## Patch extraction and normals", "No target; the per-step normals cost is part of the "
-                 "`[rgb, depth, normals]` batch figures above.", patches.report(pa)]
+    sections += ["## Patch extraction and normals", "No target. Extraction converts and re-measures only the source "
+                 "pixels under the cube's window; the per-step normals cost is part of the `[rgb, depth, normals]` "
+                 "batch figures above.", patches.report(pa)]
     # --- retrieval ----------------------------------------------------------------------------
     rt = retrieval.main()
     results["retrieval"] = rt

@@ -24,11 +24,12 @@ from tripose.render.renderer import Renderer
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("predictor")
-    # Trained on in-plane views for 300 steps rather than TINY_TOY's 3: a 3-step model told a
-    # template's own render from its 15-degree in-plane neighbours at random (it passed or failed
-    # with the batch seeds; these settings pass with seeds 0, 1 and 2), and these tests are about
-    # the Predictor's geometry, not about a barely trained network.
-    trained = [*TINY_TOY, "views.inplane=true", "data.batch_size=32", "data.steps_per_epoch=50", "trainer.max_epochs=6"]
+    # In-plane templates 45 degrees apart, not 15: these tests are about the Predictor's geometry
+    # (crop, off-axis correction, translation), and a network trained for seconds told a
+    # template's render from its 15-degree in-plane neighbours only some of the time (the test
+    # passed or failed with the batch seeds). 150 steps rather than TINY_TOY's 3; these settings
+    # pass with seeds 0 to 3.
+    trained = [*TINY_TOY, "views.inplane_step=45", "data.steps_per_epoch=50", "trainer.max_epochs=3"]
     rgbd = train_cli(base / "rgbd", base / "cache", trained)
     rgb = train_cli(base / "rgb", base / "cache", [*trained, "patch.channels=[rgb]"])
     return rgbd, rgb, base / "cache"
