@@ -33,10 +33,15 @@ def main(objects: int = 15, steps: int = 20) -> dict:
 def peak_rss(cmd: list[str]) -> tuple[float, float]:
     """Runs ``cmd`` in the project root; returns (wall seconds, the child's peak RSS in GiB)."""
     t = time.perf_counter()
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+    # stderr to a file, not a pipe: nothing reads a pipe during wait4, and a preparation's progress
+    # bars filled one (64 KB) and blocked the child for good.
+    with tempfile.TemporaryFile() as log:
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=log,
+                                env={**os.environ, "TQDM_DISABLE": "1"})
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        log.seek(0)
+        err = log.read().decode(errors="replace")
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {err[-2000:]}")
     return time.perf_counter() - t, usage.ru_maxrss / 2**20  # ru_maxrss is in KiB on Linux

@@ -20,6 +20,22 @@ def _in_channels(channels) -> int:
 OmegaConf.register_new_resolver("tripose.in_channels", _in_channels, replace=True)
 
 
+def _run_dir_or(resume: str | None, default: str) -> str:
+    """``hydra.run.dir``: a resumed run's own folder (``resume=``, :mod:`tripose.resume`), else a new one."""
+    return str(resume) if resume else default
+
+
+def _hydra_subdir(resume: str | None) -> str:
+    """``hydra.output_subdir``: a resumed run's Hydra files go beside the original ones, which
+    stay the record of how the run was started (``tripose.evaluate`` reads them)."""
+    return ".hydra/resumed" if resume else ".hydra"
+
+
+# Registered on import by every entry point that composes conf/train.yaml under @hydra.main.
+OmegaConf.register_new_resolver("tripose.run_dir_or", _run_dir_or, replace=True)
+OmegaConf.register_new_resolver("tripose.hydra_subdir", _hydra_subdir, replace=True)
+
+
 def validate(cfg: DictConfig) -> None:
     """Checks the values that would otherwise fail late (after rendering) or silently.
 

@@ -28,21 +28,6 @@ FREE_KEYS = (
 )
 
 
-def _run_dir_or(resume: str | None, default: str) -> str:
-    """``hydra.run.dir``: the resumed run's folder, else a new one."""
-    return str(resume) if resume else default
-
-
-def _hydra_subdir(resume: str | None) -> str:
-    """``hydra.output_subdir``: a resumed run's Hydra files go beside the original ones, which
-    stay the record of how the run was started (``tripose.evaluate`` reads them)."""
-    return ".hydra/resumed" if resume else ".hydra"
-
-
-OmegaConf.register_new_resolver("tripose.run_dir_or", _run_dir_or, replace=True)
-OmegaConf.register_new_resolver("tripose.hydra_subdir", _hydra_subdir, replace=True)
-
-
 def _free(key: str) -> bool:
     return any(key == f or key.startswith(f + ".") for f in FREE_KEYS)
 

@@ -18,9 +18,7 @@ from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
 from tripose.io import atomic_path, write_json_atomic
 from tripose.lit.module import TriposeModule
-from tripose.resume import (
-    resume_config,  # also registers the resolvers of hydra.run.dir
-)
+from tripose.resume import resume_config
 from tripose.run_dir import RunDirError
 from tripose.runtime import keep_freed_memory
 
