@@ -4,6 +4,9 @@ base_cells: 2     # lattice cells of the first octave
 octaves: 4        # each doubles the frequency
 gain: 0.5         # amplitude factor per octave
 min_span: 0.05    # smallest value range per plane after the random contrast stretch
-bank: 2           # batches' worth of octave fields kept and reused in new flips/channel orders/stretches; 0 = all fresh
-refresh: 0.25     # share of a batch's fields redrawn every step
+# Fresh octave fields for every background by default, as in the paper. bank: 2 keeps two batches'
+# worth and redraws a quarter batch per step (the noise 17.5 -> 10 ms per 300), but it changed
+# training: dynamic margin needed 8 epochs instead of 6 to reach 0.98 on the toy set.
+bank: 0
+refresh: 0.25     # with bank > 0: share of a batch's fields redrawn every step
 seed: ${seed}

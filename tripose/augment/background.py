@@ -183,12 +183,14 @@ class FractalNoise(BackgroundNoise):
         octaves: number of octaves.
         gain: amplitude factor from one octave to the next.
         min_span: smallest value range of a plane after stretching.
-        bank: 0 draws every background's octaves afresh (the octaves are ~30% of a batch's
-            time); ``n`` keeps ``n`` batches' worth of octave fields and redraws a ``refresh``
+        bank: 0 (the default, as in the paper) draws every background's octaves afresh (the
+            octaves are ~30% of a batch's time); ``n`` keeps ``n`` batches' worth of octave fields and redraws a ``refresh``
             share of a batch each call. Each background is then a random field of the bank in
             one of its 8 flips/transposes and 24 channel orders, with its own contrast
             stretch, so no two backgrounds repeat, and no field lives longer than a few
-            steps (bank / refresh calls on average). Emptied at each epoch's start.
+            steps (bank / refresh calls on average). Emptied at each epoch's start. Faster,
+            but it changes training: on the toy set the dynamic margin then needed 8 epochs to
+            reach 0.98 validation classification instead of 6.
         refresh: share of a batch's fields redrawn per call when ``bank > 0``.
     """
 
@@ -196,7 +198,7 @@ class FractalNoise(BackgroundNoise):
 
     def __init__(
         self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0,
-        bank: int = 2, refresh: float = 0.25,
+        bank: int = 0, refresh: float = 0.25,
     ) -> None:
         super().__init__(seed)
         if base_cells < 1:
