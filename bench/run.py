@@ -71,8 +71,8 @@ def main() -> None:
                  + " and ".join(f"{r['stage'].split(' (')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
                  "The roll runs as OpenCV warps on uint8 colour. The noise is drawn fresh for every background, as in "
                  "the paper; `noise.bank=2` (octave fields reused in new flips, channel orders and stretches) cut it "
-                 "from 17.5 to 10 ms and the ratio to 14.8-16.1% over 3 runs, but changed training (dynamic margin "
-                 "8 epochs to 0.98 instead of 6), so it is not the default.",
+                 "from 17.5 to 10 ms and the ratio to 14.8-16.1% over 3 runs, but it changes training (the static "
+                 "margin then reached 0.98 in 11 epochs), so it is not the default.",
                  "Where the fractal batch's time goes (stages measured separately; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]

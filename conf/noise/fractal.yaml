@@ -5,8 +5,9 @@ octaves: 4        # each doubles the frequency
 gain: 0.5         # amplitude factor per octave
 min_span: 0.05    # smallest value range per plane after the random contrast stretch
 # Fresh octave fields for every background by default, as in the paper. bank: 2 keeps two batches'
-# worth and redraws a quarter batch per step (the noise 17.5 -> 10 ms per 300), but it changed
-# training: dynamic margin needed 8 epochs instead of 6 to reach 0.98 on the toy set.
+# worth and redraws a quarter batch per step (the noise 17.5 -> 10 ms per 300), but it changes
+# training (toy set, 15 epochs: static margin reached 0.98 val classification in 11 epochs with
+# it and not at all without; dynamic in 8 with it, 9 without), so it stays an option.
 bank: 0
 refresh: 0.25     # with bank > 0: share of a batch's fields redrawn every step
 seed: ${seed}

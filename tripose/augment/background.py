@@ -189,8 +189,8 @@ class FractalNoise(BackgroundNoise):
             one of its 8 flips/transposes and 24 channel orders, with its own contrast
             stretch, so no two backgrounds repeat, and no field lives longer than a few
             steps (bank / refresh calls on average). Emptied at each epoch's start. Faster,
-            but it changes training: on the toy set the dynamic margin then needed 8 epochs to
-            reach 0.98 validation classification instead of 6.
+            but it changes training (on the toy set the static margin then reached 0.98
+            validation classification in 11 epochs, and not within 15 with fresh fields).
         refresh: share of a batch's fields redrawn per call when ``bank > 0``.
     """
 
