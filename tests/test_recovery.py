@@ -28,8 +28,17 @@ def _figures(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if not k.startswith("time/")}
 
 
-def _kill_during_epoch(cmd: list[str], epoch: int, log: Path) -> None:
-    """Starts ``cmd``, waits for its validation line of ``epoch``, lets the next epoch start, kill -9."""
+def _saved_epoch(ckpt: Path) -> int | None:
+    """The epoch a checkpoint was saved at, or None while it is missing or being written."""
+    try:
+        return torch.load(ckpt, weights_only=True, map_location="cpu")["epoch"]
+    except Exception:  # noqa: BLE001  (absent, or caught mid-write)
+        return None
+
+
+def _kill_during_epoch(cmd: list[str], epoch: int, log: Path, ckpt: Path) -> None:
+    """Starts ``cmd``, waits for its validation line of ``epoch`` and the ``last.ckpt`` written
+    after it, lets the next epoch start, kill -9."""
     with open(log, "w") as f:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
@@ -38,7 +47,10 @@ def _kill_during_epoch(cmd: list[str], epoch: int, log: Path) -> None:
             assert proc.poll() is None, log.read_text()[-3000:]
             assert time.monotonic() < deadline, "training never reached the epoch"
             time.sleep(0.02)
-        time.sleep(0.6)  # the checkpoint is written and the next epoch's steps are running
+        while _saved_epoch(ckpt) != epoch:  # on a loaded machine the save can lag the line
+            assert proc.poll() is None and time.monotonic() < deadline, "no checkpoint of the epoch"
+            time.sleep(0.05)
+        time.sleep(0.3)  # the next epoch's steps are running
         assert proc.poll() is None, "the run ended before it could be killed"
         proc.send_signal(signal.SIGKILL)
     finally:
@@ -53,7 +65,7 @@ def test_kill_9_mid_epoch_then_resume_ends_like_an_uninterrupted_run(tmp_path):
 
     killed = tmp_path / "killed"
     cmd = [sys.executable, "-m", "tripose.train", *RESUMABLE, f"paths.cache_dir={cache}", f"hydra.run.dir={killed}"]
-    _kill_during_epoch(cmd, 1, tmp_path / "killed.log")
+    _kill_during_epoch(cmd, 1, tmp_path / "killed.log", killed / "checkpoints" / "last.ckpt")
     assert not (killed / "metrics.json").exists()
     state = torch.load(killed / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
     assert (state["epoch"], state["global_step"]) == (1, 80)  # saved at the end of epoch 1 (2 x 40 steps)

@@ -137,7 +137,8 @@ def find_checkpoint(run_dir: str | Path, which: str = "best") -> Path:
         if last.is_file():  # the callback's record names the best file (maybe under another root)
             state = _load(last).get("callbacks", {})
             for k, v in state.items():
-                if k.startswith("ModelCheckpoint") and isinstance(v, dict) and v.get("best_model_path"):
+                # The monitored callback's record (the every-epoch last.ckpt callback has no monitor).
+                if k.startswith("ModelCheckpoint") and isinstance(v, dict) and v.get("monitor") and v.get("best_model_path"):
                     cand = ckpts / Path(v["best_model_path"]).name
                     if cand.is_file():
                         return cand
