@@ -16,7 +16,12 @@ import time
 import torch
 
 from bench.timing import bare_step, median_time
-from tripose.augment.background import FractalNoise, NoBackground, Shapes, WhiteNoise
+from pathlib import Path
+
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
+
+from tripose.augment.background import BackgroundNoise, NoBackground
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
@@ -37,6 +42,16 @@ def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
         depth=torch.where(mask, torch.rand(n, 1, size, size, generator=g) * 0.5 + 0.25, 1.0).half(),
         mask=mask, obj=torch.arange(n) % objects, q=q / q.norm(dim=1, keepdim=True),
     )
+
+
+CONF = Path(__file__).resolve().parents[1] / "conf" / "noise"
+
+
+def configured_noise(name: str, seed: int = 0) -> BackgroundNoise:
+    """The noise as ``noise=<name>`` builds it (conf/noise/<name>.yaml, its defaults included)."""
+    cfg = OmegaConf.load(CONF / f"{name}.yaml")
+    cfg.seed = seed
+    return instantiate(cfg)
 
 
 def timed_pair(a, b, repeats: int) -> tuple[float, float]:
@@ -74,8 +89,7 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     step = bare_step(net, loss, opt, x)
 
     rows = []
-    make = {"none": NoBackground, "white": WhiteNoise, "fractal": FractalNoise, "shapes": Shapes}
-    for name, noise in ((n, make[n]()) for n in noises):
+    for name, noise in ((n, configured_noise(n)) for n in noises):
         ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
         t_batch, t_step = timed_pair(ds.make_batch, step, repeats)
         rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})
@@ -90,7 +104,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     keep_freed_memory()
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
-    fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), FractalNoise(), InplaneJitter(7.5)
+    fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), configured_noise("fractal"), InplaneJitter(7.5)
     ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter)
     roll = jitter(batch, sampler.generator)
     a, p, k, _, _ = sampler.sample(batch, roll)
@@ -111,8 +125,8 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
                                                                              torch.index_select(train.depth, 0, a).float())),
         ("in-plane roll (OpenCV warps per patch: uint8 colour bilinear, depth/mask nearest; colour -> float32)",
          lambda: rotate_patches(rgb, depth, mask, roll)),
-        ("fractal noise: 4 octaves x 4 planes", lambda: noise.sample(batch, 64)),
-        ("fill (kornia call, lerp into the packed planes)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
+        (f"fractal noise: 4 octaves x 4 planes, {str(noise.gemm_dtype)[6:]} GEMMs", lambda: noise.sample(batch, 64)),
+        ("fill (the noise, then a lerp per plane group; no packing)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
         ("format anchors + copy 600 template patches", pack_out),
     ]
     return [{"stage": name, "ms": 1e3 * median_time(fn, repeats)} for name, fn in calls]

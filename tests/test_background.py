@@ -44,6 +44,21 @@ def test_seeded_and_replayable(cls):
     assert not torch.equal(cls(seed=4)(x), out_a)
 
 
+@pytest.mark.parametrize("cls", [*NOISES, NoBackground])
+def test_fill_batch_equals_the_kornia_call(cls):
+    """fill_batch skips the packing for noises drawn from their parameters alone: the same
+    draws (generator in step with a kornia call) and the same planes."""
+    x = _batch()
+    rgb, depth, mask = unpack(x)
+    a, b = cls(seed=5), cls(seed=5)
+    for _ in range(2):  # twice: the generators stay in step
+        got_rgb, got_depth = a.fill_batch(rgb, depth, mask)
+        want = b(x)
+        assert torch.equal(got_rgb, want[:, :3]) and torch.equal(got_depth, want[:, 3:4])
+    if a._params:  # replaying fill_batch's parameters through kornia gives its planes again
+        assert torch.equal(a(x, params=a._params)[:, :3], got_rgb)
+
+
 def test_none_leaves_black_and_far():
     x = _batch()
     assert torch.equal(NoBackground()(x), x)
@@ -114,6 +129,18 @@ def test_fractal_is_the_gain_weighted_sum_of_octaves():
     # min_span=1 stretches each plane to exactly [0, 1]: compare after the same min-max map.
     mn, mx = want.amin(dim=(2, 3), keepdim=True), want.amax(dim=(2, 3), keepdim=True)
     assert torch.allclose(got, (want - mn) / (mx - mn + 1e-6), atol=1e-4)
+
+
+@pytest.mark.parametrize("bank", [0, 2])
+def test_fractal_bfloat16_gemms_stay_within_two_8_bit_levels(bank):
+    fp32 = FractalNoise(seed=2, bank=bank, gemm_dtype="float32").sample(16, 64)["values"]
+    bf16 = FractalNoise(seed=2, bank=bank, gemm_dtype="bfloat16").sample(16, 64)["values"]
+    assert bf16.dtype == torch.float32 and bf16.shape == fp32.shape
+    err = (bf16 - fp32).abs()  # same draws, rounded products
+    assert float(err.max()) < 2 / 255 and float(err.mean()) < 0.2 / 255
+    assert float(bf16.min()) >= -1e-3 and float(bf16.max()) <= 1 + 1e-3
+    with pytest.raises(ValueError, match="noise.gemm_dtype"):
+        FractalNoise(gemm_dtype="float16")
 
 
 def _unit(x: torch.Tensor) -> torch.Tensor:

@@ -10,4 +10,7 @@ min_span: 0.05    # smallest value range per plane after the random contrast str
 # it and not at all without; dynamic in 8 with it, 9 without), so it stays an option.
 bank: 0
 refresh: 0.25     # with bank > 0: share of a batch's fields redrawn every step
+# The octaves' GEMMs in bfloat16 where oneDNN runs it natively (AVX-512 / AMX CPUs), else float32:
+# background values move by 0.0004 on average (0.0056 at most) and the batch is ~3 ms faster.
+gemm_dtype: auto
 seed: ${seed}

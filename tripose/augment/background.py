@@ -81,16 +81,28 @@ def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torc
     return (Wy @ gx @ Wgx.T + Wgy @ gy @ Wx.T) * math.sqrt(2)
 
 
+def _gemm_dtype(name: str) -> torch.dtype:
+    """``noise.gemm_dtype``: float32, bfloat16, or auto (bfloat16 where oneDNN supports it)."""
+    if name == "auto":
+        return torch.bfloat16 if torch.ops.mkldnn._is_mkldnn_bf16_supported() else torch.float32
+    if name not in ("float32", "bfloat16"):
+        raise ValueError(f"noise.gemm_dtype must be float32, bfloat16 or auto, got {name!r}")
+    return getattr(torch, name)
+
+
 def _stretch(x: torch.Tensor, generator: torch.Generator, min_span: float) -> torch.Tensor:
-    """Maps each (sample, plane) of ``x`` onto a random sub-range [lo, lo + span] of [0, 1], in place."""
+    """Maps each (sample, plane) of ``x`` onto a random sub-range [lo, lo + span] of [0, 1]:
+    float32, in place when ``x`` is float32."""
     b, c = x.shape[:2]
     span = min_span + (1 - min_span) * torch.rand((b, c, 1, 1), generator=generator)
     lo = torch.rand((b, c, 1, 1), generator=generator) * (1 - span)
     # amin and amax over (2, 3): ten times faster here than aminmax over flattened planes.
-    mn, mx = x.amin(dim=(2, 3), keepdim=True), x.amax(dim=(2, 3), keepdim=True)
+    mn, mx = x.amin(dim=(2, 3), keepdim=True).float(), x.amax(dim=(2, 3), keepdim=True).float()
     # One multiply-add over the planes: lo + span (x - mn) / (mx - mn) = x * scale + shift.
     scale = span / (mx - mn + 1e-6)
     shift = lo - mn * scale
+    if x.dtype != torch.float32:  # a bfloat16 product: float32 out of the same pass
+        return torch.addcmul(shift, x, scale)
     return x.mul_(scale).add_(shift)  # in place: x is a fresh product
 
 
@@ -107,6 +119,10 @@ class BackgroundNoise(AugmentationBase2D):
     #: Whether :meth:`draw` always returns values in [0, 1]: the filled planes then need no
     #: clamping (a full pass over the batch), the patches' own values being in [0, 1] too.
     draws_in_unit_range = False
+    #: Whether :meth:`draw` reads only the parameters and the patches' shape, not their values:
+    #: :meth:`fill_batch` then fills the unpacked planes directly, without packing them and
+    #: without kornia's dispatch (the same draws and the same result, tested).
+    draws_from_params = True
 
     def __init__(self, seed: int = 0) -> None:
         super().__init__(p=1.0, same_on_batch=False, keepdim=False)
@@ -144,19 +160,46 @@ class BackgroundNoise(AugmentationBase2D):
         return out
 
     def fill_batch(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Convenience: fills unpacked patches; returns (rgb, depth)."""
-        out = self(pack(rgb, depth, mask))
-        return out[:, :3], out[:, 3:4]
+        """Fills unpacked patches, as a call on ``pack(rgb, depth, mask)`` would.
+
+        Args:
+            rgb: (B, 3, S, S) float colour in [0, 1].
+            depth: (B, 1, S, S) normalised depth.
+            mask: (B, 1, S, S) bool object pixels.
+
+        Returns:
+            (rgb, depth), new tensors; the parameters drawn are kept in ``self._params`` as a
+            kornia call keeps them.
+        """
+        if not self.draws_from_params:
+            out = self(pack(rgb, depth, mask))
+            return out[:, :3], out[:, 3:4]
+        # Packing the planes and back cost about 3 ms of a 300-triplet batch's ~40.
+        b, _, h, w = rgb.shape
+        self._params = params = self.forward_parameters((b, 5, h, w))
+        bg_rgb, bg_depth = self.draw(params, rgb)  # draw reads rgb's shape only
+        m = mask.to(rgb.dtype)
+        rgb_out, depth_out = torch.lerp(bg_rgb, rgb, m), torch.lerp(bg_depth, depth, m)
+        if not self.draws_in_unit_range:
+            rgb_out.clamp_(0, 1), depth_out.clamp_(0, 1)
+        return rgb_out, depth_out
 
 
 class NoBackground(BackgroundNoise):
     """``noise=none``: leaves the renders' black background (colour 0, depth far)."""
+
+    draws_from_params = False  # draw returns the patches' own planes
 
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
         return {}
 
     def draw(self, params, x):
         return x[:, :3], x[:, 3:4]
+
+    def fill_batch(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Leaves the patches as they are (black colour, far depth around the object): returns
+        ``rgb`` and ``depth`` themselves."""
+        return rgb, depth
 
 
 class WhiteNoise(BackgroundNoise):
@@ -192,13 +235,18 @@ class FractalNoise(BackgroundNoise):
             but it changes training (on the toy set the static margin then reached 0.98
             validation classification in 11 epochs, and not within 15 with fresh fields).
         refresh: share of a batch's fields redrawn per call when ``bank > 0``.
+        gemm_dtype: ``float32``, ``bfloat16``, or ``auto`` (bfloat16 where oneDNN runs it natively,
+            as on these AVX-512 CPUs: the octaves' GEMMs then take ~3 ms instead of ~6 of a
+            300-triplet batch). bfloat16 moved background values by 0.0004 of their [0, 1] range
+            on average and 0.0056 at most (1.4 8-bit levels; 300 x 4 planes of 64 px), noise
+            on noise.
     """
 
     draws_in_unit_range = True  # each plane stretched onto a sub-range of [0, 1] (up to rounding)
 
     def __init__(
         self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0,
-        bank: int = 0, refresh: float = 0.25,
+        bank: int = 0, refresh: float = 0.25, gemm_dtype: str = "float32",
     ) -> None:
         super().__init__(seed)
         if base_cells < 1:
@@ -213,23 +261,28 @@ class FractalNoise(BackgroundNoise):
             raise ValueError(f"noise.bank must be >= 0 and noise.refresh in (0, 1], got {bank}, {refresh}")
         self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
         self.bank, self.refresh = bank, refresh
+        self.gemm_dtype = _gemm_dtype(gemm_dtype)
         self._cached: dict[int, tuple] = {}
         self._fields: torch.Tensor | None = None
 
     def reset(self) -> None:
         self._fields = None
 
-    def _weights(self, size: int) -> tuple[list[int], torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Lattice sizes and the octaves' stacked weights for ``size``-pixel patches, built once.
+    def _weights(self, size: int) -> tuple[list[int], list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+        """Lattice sizes and the octaves' interpolation weights for ``size``-pixel patches, built once.
 
-        Returns (cells per octave, W * gain (S, N), Wg * gain (S, N), [Wg | W]^T (2N, S)).
+        Returns (cells per octave, per octave the y-side weights (W^T * gain, Wg^T * gain), each
+        (c + 1, S), and the x-side weights [Wg | W]^T * sqrt(2), (2N, S), N = sum of (c + 1)),
+        in ``gemm_dtype``.
         """
         if size not in self._cached:
             cells = [min(self.base_cells * 2**o, size) for o in range(self.octaves)]
             Ws, Wgs = zip(*(_axis_weights(size, c) for c in cells))
-            W, Wg = torch.cat(Ws, dim=1), torch.cat(Wgs, dim=1)  # (S, N)
-            gain = torch.cat([torch.full((c + 1,), self.gain**o) for o, c in enumerate(cells)])
-            self._cached[size] = (cells, W * gain, Wg * gain, torch.cat([Wg, W], dim=1).T.contiguous())
+            left = [((W * self.gain**o).T.contiguous(), (Wg * self.gain**o).T.contiguous())
+                    for o, (W, Wg) in enumerate(zip(Ws, Wgs))]
+            right = torch.cat([torch.cat(Wgs, dim=1), torch.cat(Ws, dim=1)], dim=1).T * math.sqrt(2)
+            dt = self.gemm_dtype
+            self._cached[size] = (cells, [(a.to(dt), b.to(dt)) for a, b in left], right.to(dt).contiguous())
         return self._cached[size]
 
     def sample(self, batch: int, size: int) -> dict[str, torch.Tensor]:
@@ -246,7 +299,7 @@ class FractalNoise(BackgroundNoise):
         pick = torch.randint(n, (batch, 1), generator=g) * 4 + torch.argsort(torch.rand((batch, 4), generator=g), dim=1)
         code = torch.randint(8, (batch,), generator=g)  # bit 0: flip x, bit 1: flip y, bit 2: transpose
         planes = self._fields.view(n * 4, size, size)
-        v = torch.empty((batch, 4, size, size))
+        v = torch.empty((batch, 4, size, size), dtype=self._fields.dtype)
         for c in range(8):
             rows = (code == c).nonzero().squeeze(1)
             if len(rows) == 0:
@@ -258,26 +311,28 @@ class FractalNoise(BackgroundNoise):
         return {"values": _stretch(v, g, self.min_span)}
 
     def _octave_sum(self, batch: int, size: int) -> torch.Tensor:
-        """(batch, 4, S, S) sums of the octaves' gradient noise, before the contrast stretch."""
-        # All octaves in one pair of matrix products: the lattices sit side by side (block
-        # diagonal) and each octave's gain is folded into its left-hand weights only.
-        cells, Wl, Wgl, right = self._weights(size)
-        theta = [torch.rand((batch, 4, c + 1, c + 1), generator=self.generator) * (2 * math.pi) for c in cells]
-        n = sum(c + 1 for c in cells)
-        # The gradients are stored transposed ([x, y]), so that the left-hand products fold the
-        # batch into one GEMM: (W g) gx = ((gx^T) (W g)^T)^T; a bmm broadcasting the small W
-        # over the batch ran at a fifth of the speed.
-        gxT = torch.zeros((batch, 4, n, n))
-        gyT = torch.zeros((batch, 4, n, n))
+        """(batch, 4, S, S) sums of the octaves' gradient noise, before the contrast stretch.
+
+        Per plane and octave the noise is W_y g_x Wg_x^T + Wg_y g_y W_x^T (see
+        :func:`gradient_noise`). The y-side products of all planes and octaves fill one buffer
+        T (2N, 4B, S) = [W_y g_x | Wg_y g_y]^T (one GEMM per octave and term, the batch folded
+        into its rows, no block-diagonal zeros); one GEMM with the x-side weights then gives
+        every plane: T^T (4B S, 2N) [Wg_x | W_x]^T (2N, S), written in (B, 4, S, S) order.
+        """
+        cells, left, right = self._weights(size)
+        n, dt = sum(c + 1 for c in cells), self.gemm_dtype
+        t_buf = torch.empty((2 * n, batch * 4, size), dtype=dt)  # [x lattice line, plane, y pixel]
         at = 0
-        for c, t in zip(cells, theta):
-            gxT[..., at : at + c + 1, at : at + c + 1] = torch.cos(t).mT
-            gyT[..., at : at + c + 1, at : at + c + 1] = torch.sin(t).mT
+        for c, (w_t, wg_t) in zip(cells, left):
+            # Drawn [plane, y line, x line], as gradient_noise draws them, then laid out
+            # [x line, plane, y line] so that each GEMM's output rows are contiguous in T.
+            theta = torch.rand((batch, 4, c + 1, c + 1), generator=self.generator).mul_(2 * math.pi)
+            theta = theta.permute(3, 0, 1, 2)
+            torch.mm(torch.cos(theta).reshape(-1, c + 1).to(dt), w_t, out=t_buf[at: at + c + 1].view(-1, size))
+            torch.mm(torch.sin(theta).reshape(-1, c + 1).to(dt), wg_t, out=t_buf[n + at: n + at + c + 1].view(-1, size))
             at += c + 1
-        # (W g) gx Wg^T + (Wg g) gy W^T = [(W g) gx | (Wg g) gy] [Wg | W]^T: the wide product,
-        # which dominates, done once over both terms.
-        left_t = torch.cat([gxT @ Wl.T, gyT @ Wgl.T], dim=-2)  # (B, 4, 2N, S)
-        return (left_t.mT @ right).mul_(math.sqrt(2))
+        # T^T is a transposed view, which the GEMM reads as such (no copy).
+        return torch.mm(t_buf.view(2 * n, -1).T, right).view(batch, 4, size, size)  # in gemm_dtype
 
     def draw(self, params, x):
         v = params["values"]
@@ -306,6 +361,8 @@ class Shapes(BackgroundNoise):
         p_foreground: probability that a sample also gets shapes over the object.
         foreground: number of such shapes.
     """
+
+    draws_from_params = False  # shape depths follow the object's mean depth
 
     def __init__(
         self, count: int = 12, min_size: float = 0.05, max_size: float = 0.35, depth_spread: float = 0.4,
