@@ -12,15 +12,13 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-
-import torch
-
-from bench.timing import bare_step, median_time
 from pathlib import Path
 
+import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from bench.timing import bare_step, median_time
 from tripose.augment.background import BackgroundNoise, NoBackground
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
+from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -89,7 +90,7 @@ def _warp(planes: np.ndarray, maps: np.ndarray, flags: int) -> np.ndarray:
     cv2.setNumThreads(1)
     try:
         pool = _threads(workers)
-        jobs = [pool.submit(_warp_range, planes, maps, out, flags, lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        jobs = [pool.submit(_warp_range, planes, maps, out, flags, lo, hi) for lo, hi in pairwise(bounds)]
         for job in jobs:
             job.result()
     finally:
