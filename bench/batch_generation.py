@@ -10,15 +10,13 @@ the real sizes: only tensor work is timed here, not rendering.
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 from pathlib import Path
 
 import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from bench.timing import bare_step, median_time
+from bench.timing import bare_step, interleaved_times
 from tripose.augment.background import BackgroundNoise, NoBackground
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.datamodule import TripletBatches
@@ -52,25 +50,6 @@ def configured_noise(name: str, seed: int = 0) -> BackgroundNoise:
     return instantiate(cfg)
 
 
-def timed_pair(a, b, repeats: int) -> tuple[float, float]:
-    """Median seconds of ``a`` and of ``b``, called alternately so that both see the same machine.
-
-    This VM's speed drifts by 20-30% over tens of seconds; timing the two in separate windows
-    made their ratio swing by as much.
-    """
-    for _ in range(2):
-        a(), b()
-    ta, tb = [], []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        a()
-        ta.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        b()
-        tb.append(time.perf_counter() - t)
-    return statistics.median(ta), statistics.median(tb)
-
-
 def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb", "depth"),
          noises: tuple[str, ...] = ("none", "white", "fractal", "shapes")) -> list[dict]:
     keep_freed_memory()  # as the training entry point does
@@ -89,13 +68,15 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     rows = []
     for name, noise in ((n, configured_noise(n)) for n in noises):
         ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
-        t_batch, t_step = timed_pair(ds.make_batch, step, repeats)
+        # alternating with steps: this VM's speed drifts by 20-30% over tens of seconds, and timing
+        # the two in separate windows made their ratio swing by as much
+        t_batch, t_step = interleaved_times([ds.make_batch, step], repeats)
         rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})
     return rows
 
 
 def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
-    """Median ms of each stage of a fractal ``[rgb, depth]`` batch, called in ``make_batch``'s order.
+    """Median ms of each stage of a fractal ``[rgb, depth]`` batch, called in turn in ``make_batch``'s order.
 
     Shows what bounds the batch time; the stages are the same public calls ``make_batch`` makes.
     """
@@ -127,7 +108,8 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
         ("fill (the noise, then a lerp per plane group; no packing)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
         ("format anchors + copy 600 template patches", pack_out),
     ]
-    return [{"stage": name, "ms": 1e3 * median_time(fn, repeats)} for name, fn in calls]
+    times = interleaved_times([fn for _, fn in calls], repeats)
+    return [{"stage": name, "ms": 1e3 * t} for (name, _), t in zip(calls, times)]
 
 
 def report(rows: list[dict], batch: int, channels) -> str:

@@ -68,11 +68,11 @@ def main() -> None:
                  f"for `[rgb, depth]` (median of 3 runs: {', '.join(f'{100 * r:.1f}%' for r in reps)}): "
                  f"{_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating with training steps, "
                  "so both see the same machine (this VM drifts by 20-30%). What bounds it now: "
-                 + " and ".join(f"{r['stage'].split(' (')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
-                 "The roll runs as OpenCV warps on uint8 colour. The noise is drawn fresh for every background, as in "
-                 "the paper; `noise.bank=2` (octave fields reused in new flips, channel orders and stretches) cut it "
-                 "from 17.5 to 10 ms and the ratio to 14.8-16.1% over 3 runs, but it changes training (the static "
-                 "margin then reached 0.98 in 11 epochs), so it is not the default.",
+                 + " and ".join(f"{r['stage'].split(' (')[0].split(',')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
+                 "The roll runs as OpenCV warps on uint8 colour, split over the step's threads; the octaves are one "
+                 "GEMM per octave and term plus one wide GEMM, in bfloat16 (`noise.gemm_dtype=auto`); noises drawn "
+                 "from their parameters alone fill the planes without packing them. The noise is drawn fresh for "
+                 "every background, as in the paper (`noise.bank` reuses octave fields but changed training).",
                  "Where the fractal batch's time goes (stages measured separately; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]
@@ -116,21 +116,13 @@ def main() -> None:
     # --- time to accuracy -------------------------------------------------------------------
     ta = time_to_accuracy.main()
     results["time_to_accuracy"] = ta
-    by = {("dynamic" if "dynamic" in r["config"] else "static"): r for r in ta}
-    e_s, e_d = (by.get(k, {}).get("epochs_to_level") for k in ("static", "dynamic"))
-    if e_s and e_d:
-        text = (f"Dynamic margin reached 0.98 in {e_d} epochs, static in {e_s}: ratio {e_d / e_s:.2f}, target <= 1/3: "
-                f"{_verdict(e_d <= e_s / 3)}.")
-    elif e_d and not e_s:
-        run = by["static"]["epochs_run"]
-        bound = e_d / (run + 1)  # static needs more than the epochs it ran
-        text = (f"Dynamic margin reached 0.98 in {e_d} epochs; static did not within {run} (best "
-                f"{by['static']['best_val_classification']:.3f}), so the ratio is below {e_d}/{run + 1} = {bound:.2f}; "
-                f"target <= 1/3: {_verdict(bound <= 1 / 3)} (an upper bound on the ratio).")
-    else:
-        text = ("Target: dynamic reaches 0.98 in <= 1/3 of static's epochs. Not both reached 0.98 within the run "
-                f"(static: {e_s or 'not reached'}, dynamic: {e_d or 'not reached'}); see the best values.")
-    sections += ["## Time to accuracy (toy objects, 32-D, validation classification)", text, time_to_accuracy.report(ta)]
+    text, ok = time_to_accuracy.verdict(ta)
+    target = "target <= 1/3: " + ("no verdict" if ok is None else _verdict(ok))
+    sections += ["## Time to accuracy (toy objects, 32-D, validation classification)",
+                 f"{text} {target}. Both runs share one schedule (cosine over 40 epochs) and stop at the level; "
+                 "static may run three times dynamic's epochs, which settles the target without running it to its "
+                 "end. Other seeds, and static run to the end: `docs/time-to-accuracy.md`.",
+                 time_to_accuracy.report(ta)]
     sections += mem_section
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(

@@ -19,6 +19,20 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(ts)
 
 
+def interleaved_times(fns: list[Callable[[], object]], repeats: int) -> list[float]:
+    """Median seconds of each of ``fns``, called in turn ``repeats`` times after a warm-up round,
+    so that all see the same machine (this VM's speed drifts over tens of seconds)."""
+    for fn in fns:
+        fn()
+    ts: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeats):
+        for fn, out in zip(fns, ts):
+            t = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t)
+    return [statistics.median(t) for t in ts]
+
+
 def bare_step(net: torch.nn.Module, loss, opt: torch.optim.Optimizer, x: dict, bf16: bool = True) -> Callable[[], None]:
     """One training step on batch ``x`` without Lightning: forward (CPU bf16 autocast when
     ``bf16``), triplet + pair loss, backward, optimiser step."""

@@ -60,6 +60,19 @@ def test_index_backends_agree():
     assert torch.equal(Index(db, "faiss").search(q, 5)[1], Index(db, "torch").search(q, 5)[1])
 
 
+@pytest.mark.parametrize("k", [1, 4])
+def test_blocked_brute_force_equals_the_full_distance_matrix(k):
+    """The torch search runs by blocks of queries x templates and merges running top-k lists."""
+    from tripose.retrieval.index import _brute_force
+
+    g = torch.Generator().manual_seed(0)
+    db, q = torch.randn(53, 8, generator=g), torch.randn(17, 8, generator=g)
+    full = torch.cdist(q, db) ** 2
+    want_d, want_j = torch.topk(full, k, dim=1, largest=False)
+    d, j = _brute_force(q, db, k, rows=5, cols=7)  # uneven last blocks on both axes
+    assert torch.equal(j, want_j) and torch.allclose(d, want_d, atol=1e-4)
+
+
 def test_index_errors():
     with pytest.raises(ValueError):
         Index(torch.zeros(0, 4))

@@ -132,8 +132,10 @@ def rotate_patches(
     src = rgb if rgb.dtype == torch.uint8 else rgb.float()
     rolled = torch.from_numpy(_warp(src.permute(0, 2, 3, 1).contiguous().numpy(), maps, cv2.INTER_LINEAR))
     rgb_r = torch.empty((b, 3, size, size), dtype=torch.float32)
-    rgb_r.copy_(rolled.permute(0, 3, 1, 2))
-    rgb_r.div_(255) if rgb.dtype == torch.uint8 else rgb_r.clamp_(0, 1)
+    if rgb.dtype == torch.uint8:  # to float, channels first and scaled in one pass
+        torch.div(rolled.permute(0, 3, 1, 2), 255, out=rgb_r)
+    else:
+        rgb_r.copy_(rolled.permute(0, 3, 1, 2)).clamp_(0, 1)
     # Nearest-neighbour fields in one pass. Depth and mask share a plane, (1 - depth) + 2 mask:
     # the zero border then means far background, and depth keeps float32's spacing in [2, 3],
     # 2.4e-7 of the cube (0.1 um in a 40 cm cube).

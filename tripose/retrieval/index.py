@@ -93,13 +93,30 @@ class Index:
             d, i = self._index.search(q.numpy(), k)
             d, i = torch.from_numpy(d), torch.from_numpy(i).long()
             return torch.where(i < 0, torch.inf, d), i
-        # Query chunks: 10k queries against 1M templates would otherwise be a 40 GB distance matrix.
-        sq = (self.db * self.db).sum(1)
-        ds, js = [], []
-        for s in range(0, len(q), 512):
-            qc = q[s: s + 512]
-            dc = ((qc * qc).sum(1, keepdim=True) - 2 * qc @ self.db.T + sq[None, :]).clamp_(min=0)
-            dk, jk = torch.topk(dc, k, dim=1, largest=False)
-            ds.append(dk)
-            js.append(jk)
-        return torch.cat(ds), torch.cat(js)
+        return _brute_force(q, self.db, k)
+
+
+def _brute_force(q: torch.Tensor, db: torch.Tensor, k: int, rows: int = 512, cols: int = 16384) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact k-NN by blocks of (rows queries x cols templates); (Q, D), (M, D) -> (Q, k) each.
+
+    10k queries against 1M templates would be a 40 GB distance matrix; even one 512-query strip
+    of it (2 GB) made every pass a trip to memory (101 s for 10k x 1M here). A 32 MB block is
+    one fused ``|d|^2 - 2 q.d`` product and one top-k, merged into the running best; the
+    queries' own ``|q|^2`` is added to the k survivors only (it does not change their order).
+    """
+    sq, cols = (db * db).sum(1), max(cols, k)  # every block can then fill the k slots
+    ds, js = [], []
+    for s in range(0, len(q), rows):
+        qc = q[s: s + rows]
+        best_d = best_j = None
+        for t in range(0, len(db), cols):
+            block = torch.addmm(sq[None, t: t + cols], qc, db[t: t + cols].T, alpha=-2)
+            dk, jk = torch.topk(block, min(k, block.shape[1]), dim=1, largest=False)
+            jk += t
+            if best_d is not None:  # keep the k best of the previous blocks' and this one's
+                dk, pos = torch.topk(torch.cat([best_d, dk], 1), k, dim=1, largest=False)
+                jk = torch.gather(torch.cat([best_j, jk], 1), 1, pos)
+            best_d, best_j = dk, jk
+        ds.append((best_d + (qc * qc).sum(1, keepdim=True)).clamp_(min=0))
+        js.append(best_j)
+    return torch.cat(ds), torch.cat(js)
