@@ -60,14 +60,15 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     net = DescriptorNet(sum({"rgb": 3, "depth": 1, "normals": 3}[c] for c in channels), 32, 64)
     loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
-    probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1)
+    dt = torch.bfloat16  # the CPU trainer's bf16-mixed batches (tripose.train.input_dtype)
+    probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1, input_dtype=dt)
     x = probe.make_batch()
 
     step = bare_step(net, loss, opt, x)
 
     rows = []
     for name, noise in ((n, configured_noise(n)) for n in noises):
-        ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5))
+        ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5), input_dtype=dt)
         # alternating with steps: this VM's speed drifts by 20-30% over tens of seconds, and timing
         # the two in separate windows made their ratio swing by as much
         t_batch, t_step = interleaved_times([ds.make_batch, step], repeats)
@@ -84,7 +85,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), configured_noise("fractal"), InplaneJitter(7.5)
-    ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter)
+    ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter, input_dtype=torch.bfloat16)
     roll = jitter(batch, sampler.generator)
     a, p, k, _, _ = sampler.sample(batch, roll)
     rgb = torch.index_select(train.rgb, 0, a)  # uint8, as make_batch hands it to the roll
@@ -93,10 +94,10 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     filled = noise.fill_batch(rgb_r, depth_r, mask_r)
 
     def pack_out() -> None:
-        x = torch.empty((3 * batch, 2 + 2, 64, 64))
+        x = torch.empty((3 * batch, 2 + 2, 64, 64), dtype=torch.bfloat16)
         fmt(*filled, out=x[:batch])
-        x[batch: 2 * batch] = torch.index_select(ds.db_x, 0, p)
-        x[2 * batch:] = torch.index_select(ds.db_x, 0, k)
+        torch.index_select(ds.db_x, 0, p, out=x[batch: 2 * batch])
+        torch.index_select(ds.db_x, 0, k, out=x[2 * batch:])
 
     calls = [
         ("triplet sampling (nearest template to the rolled pose)", lambda: sampler.sample(batch, roll)),
@@ -106,7 +107,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
          lambda: rotate_patches(rgb, depth, mask, roll)),
         (f"fractal noise: 4 octaves x 4 planes, {str(noise.gemm_dtype)[6:]} GEMMs", lambda: noise.sample(batch, 64)),
         ("fill (the noise, then a lerp per plane group; no packing)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
-        ("format anchors + copy 600 template patches", pack_out),
+        ("format anchors + copy 600 template patches (bfloat16)", pack_out),
     ]
     times = interleaved_times([fn for _, fn in calls], repeats)
     return [{"stage": name, "ms": 1e3 * t} for (name, _), t in zip(calls, times)]

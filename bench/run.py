@@ -123,6 +123,9 @@ def main() -> None:
                  "static may run three times dynamic's epochs, which settles the target without running it to its "
                  "end. Other seeds, and static run to the end: `docs/time-to-accuracy.md`.",
                  time_to_accuracy.report(ta)]
+    fig = time_to_accuracy.plot({f"{r['config']} seed {r['seed']}": Path(r["run_dir"]) for r in ta},
+                                ROOT / "docs" / "figures" / "time_to_accuracy_bench.png")
+    sections[-1] += f"\n\n![validation classification per epoch]({fig.relative_to(ROOT / 'docs')})"
     sections += mem_section
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(

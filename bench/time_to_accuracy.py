@@ -9,7 +9,8 @@ to ``horizon`` epochs; the static margin then runs for at most three times dynam
 has not reached the level by then, the ratio is below 1/3, which is what the target asks;
 ``--static-epochs`` lets it run on to measure its own count (about 36 epochs here, 8 minutes).
 
-``python -m bench.time_to_accuracy [--horizon 40] [--seed 0] [--static-epochs N] [--out DIR]``
+``python -m bench.time_to_accuracy [--horizon 40] [--seed 0] [--static-epochs N] [--out DIR] [--plot PNG]``;
+``python -m bench.time_to_accuracy --plot PNG --runs LABEL=RUN_DIR ...`` draws finished runs.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from tripose.plots import curves, save_png
 from tripose.report import read_history
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +51,15 @@ def train_until(loss: str, max_epochs: int, horizon: int, seed: int, run_dir: Pa
     return {"config": f"loss={loss}", "seed": seed, "epochs_to_level": e,
             "seconds_to_level": fit if e is not None else None,  # the run stopped at the level
             "best_val_classification": max(v for _, v in h) if h else float("nan"),
-            "epochs_run": len(h), "max_epochs": max_epochs}
+            "epochs_run": len(h), "max_epochs": max_epochs, "run_dir": str(run_dir)}
+
+
+def plot(runs: dict[str, Path], path: Path, level: float = 0.98) -> Path:
+    """Validation classification per epoch of each run (label -> run folder), with the level."""
+    fig = curves({label: read_history(d)["val/classification"] for label, d in runs.items()},
+                 "val classification", f"toy objects, 32-D: epochs to {level}")
+    fig.axes[0].axhline(level, color="grey", ls="--", lw=1)
+    return save_png(fig, path)
 
 
 def main(horizon: int = 40, level: float = 0.98, seed: int = 0, static_epochs: int | None = None,
@@ -93,7 +103,15 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--static-epochs", type=int, help="let the static margin run this long (default 3x dynamic's epochs)")
     ap.add_argument("--out", type=Path, help="keep the runs here (default: a temporary folder)")
+    ap.add_argument("--plot", type=Path, help="draw the runs' curves into this PNG")
+    ap.add_argument("--runs", nargs="*", default=[], metavar="LABEL=DIR",
+                    help="with --plot: draw these finished runs instead of training")
     a = ap.parse_args()
+    if a.runs:
+        print(plot({k: Path(v) for k, v in (r.split("=", 1) for r in a.runs)}, a.plot or Path("time_to_accuracy.png")))
+        sys.exit(0)
     rows = main(a.horizon, seed=a.seed, static_epochs=a.static_epochs, out=a.out)
     print(report(rows))
     print(verdict(rows)[0])
+    if a.plot:
+        print(plot({f"{r['config']} seed {r['seed']}": Path(r["run_dir"]) for r in rows}, a.plot))

@@ -28,6 +28,7 @@ from tripose.lit.module import TriposeModule
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
 from tripose.runtime import keep_freed_memory
+from tripose.train import input_dtype
 
 
 class _Fixed(IterableDataset):
@@ -56,9 +57,10 @@ def main(batch: int = 300, steps: int = 40) -> dict:
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
-    x = TripletBatches(train, db, sampler, FractalNoise(), fmt, batch, 1).make_batch()
     out = {}
     for precision in ("bf16-mixed", "32-true"):
+        # The batch as tripose.train makes it for this precision (bfloat16 channels-last for bf16).
+        x = TripletBatches(train, db, sampler, FractalNoise(), fmt, batch, 1, input_dtype=input_dtype(precision)).make_batch()
         net = DescriptorNet(4, 32, 64)
         loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
         module = TriposeModule(net, loss, partial(torch.optim.Adam, lr=1e-3), names=[f"o{i}" for i in range(6)])

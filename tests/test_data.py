@@ -169,3 +169,46 @@ def test_real_crop_surroundings_behind_rendered_anchors():
         assert float(a[:, :, ~outside].max()) == 0.0  # the rendered object itself is untouched
     with pytest.raises(ValueError, match="data.p_real_background"):
         TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, p_real_background=2.0)
+
+
+@pytest.mark.parametrize("channels", [("rgb", "depth"), ("rgb", "depth", "normals")])
+def test_bfloat16_batches_are_the_float32_batches_rounded(tiny_sets, channels):
+    """Under a bf16 trainer the batches come in bfloat16 (the network's input as autocast would
+    make it); the same draws as float32 batches, to bfloat16's rounding."""
+    import copy
+
+    from tripose.augment.background import FractalNoise
+    from tripose.augment.inplane import InplaneJitter
+    from tripose.data.datamodule import TripletBatches
+    from tripose.data.patches import InputFormat
+    from tripose.train import input_dtype
+
+    sets = tiny_sets[0]
+    fmt = InputFormat(channels, "fixed", 0.4)
+    x = {}
+    for dt in (torch.float32, torch.bfloat16):
+        tr, db = copy.copy(sets["train"]), sets["db"]  # TripletBatches re-lays the colour out
+        sampler = TripletSampler(tr.obj, tr.q, db.obj, db.q, seed=0)
+        ds = TripletBatches(tr, db, sampler, FractalNoise(seed=1), fmt, batch=16, steps=1,
+                            inplane=InplaneJitter(7.5), input_dtype=dt)
+        x[dt] = ds.make_batch()["x"]
+        assert x[dt].dtype == dt and x[dt].is_contiguous()
+    a, b = x[torch.float32], x[torch.bfloat16].float()
+    assert torch.allclose(b, a, rtol=2**-7, atol=1e-6)  # within a bfloat16 ulp, pullers and pushers included
+    assert input_dtype("bf16-mixed") == torch.bfloat16 and input_dtype("32-true") == torch.float32
+    assert input_dtype(32) == torch.float32 and input_dtype("16-mixed") == torch.float32
+
+
+def test_nearest_template_to_a_rolled_pose_is_the_brute_force_one():
+    """The sampler's per-object padded table gives the same template as an angle search over S_db."""
+    g = torch.Generator().manual_seed(0)
+    db_obj = torch.tensor([2] * 7 + [0] * 13 + [1] * 4)[torch.randperm(24, generator=g)]  # uneven, shuffled
+    db_q = torch.nn.functional.normalize(torch.randn(24, 4, generator=g), dim=1)
+    tr_obj = torch.randint(3, (50,), generator=g)
+    tr_q = torch.nn.functional.normalize(torch.randn(50, 4, generator=g), dim=1)
+    sampler = TripletSampler(tr_obj, tr_q, db_obj, db_q, seed=0)
+    q = torch.nn.functional.normalize(torch.randn(50, 4, generator=g), dim=1)
+    got = sampler.nearest(tr_obj, q)
+    ang = quaternion_angle(q[:, None], db_q[None])
+    ang[db_obj[None] != tr_obj[:, None]] = float("inf")
+    assert torch.equal(got, ang.argmin(dim=1)) and torch.equal(db_obj[got], tr_obj)

@@ -78,24 +78,3 @@ def test_jitter_range_and_off():
     assert InplaneJitter(0.0)(10, g) is None
     with pytest.raises(ValueError, match="augment.inplane_deg"):
         InplaneJitter(-1)
-
-
-def test_threaded_warps_equal_one_thread():
-    """The warps are split over torch's threads: every patch lands where one thread puts it."""
-    import cv2
-
-    g = torch.Generator().manual_seed(1)
-    rgb = torch.randint(0, 256, (100, 3, 16, 16), generator=g, dtype=torch.uint8)
-    depth = torch.rand(100, 1, 16, 16, generator=g)
-    mask, normals = depth < 0.5, torch.randn(100, 3, 16, 16, generator=g)
-    angle = (torch.rand(100, generator=g) * 2 - 1) * 0.5
-    threads, cv_threads = torch.get_num_threads(), cv2.getNumThreads()
-    try:
-        torch.set_num_threads(1)
-        one = rotate_patches(rgb, depth, mask, angle, normals)
-        torch.set_num_threads(3)  # three chunks of 33-34 patches
-        many = rotate_patches(rgb, depth, mask, angle, normals)
-    finally:
-        torch.set_num_threads(threads)
-    assert all(torch.equal(a, b) for a, b in zip(one, many))
-    assert cv2.getNumThreads() == cv_threads  # OpenCV's own threading is restored

@@ -8,6 +8,7 @@ from pathlib import Path
 import hydra
 import lightning as L
 import numpy as np
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
@@ -47,7 +48,14 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         p_real=d.get("p_real"),
         p_real_background=d.get("p_real_background", 0.0),
         render_workers=cfg.get("render_workers", 1),
+        input_dtype=input_dtype(cfg.trainer.get("precision")),
     )
+
+
+def input_dtype(precision) -> torch.dtype:
+    """The training batches' dtype for ``trainer.precision``: bfloat16 for the bf16 modes (the
+    network would cast its input to it anyway), else float32."""
+    return torch.bfloat16 if str(precision).startswith("bf16") else torch.float32
 
 
 def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:

@@ -9,9 +9,6 @@ get filled by the background generators afterwards.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
-from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -53,48 +50,14 @@ def _inverse_maps(angle: torch.Tensor, size: int) -> np.ndarray:
     return np.stack([np.stack([c, s, c0 - (c + s) * c0], -1), np.stack([-s, c, c0 - (c - s) * c0], -1)], 1)
 
 
-_POOL: tuple[int, int, ThreadPoolExecutor] | None = None  # (pid, workers, pool)
-
-
-def _threads(workers: int) -> ThreadPoolExecutor:
-    """This process's warp threads (made anew after a fork, whose child has none of them)."""
-    global _POOL
-    if _POOL is None or _POOL[:2] != (os.getpid(), workers):
-        _POOL = (os.getpid(), workers, ThreadPoolExecutor(workers, thread_name_prefix="tripose-roll"))
-    return _POOL[2]
-
-
-def _warp_range(planes: np.ndarray, maps: np.ndarray, out: np.ndarray, flags: int, lo: int, hi: int) -> None:
-    size = planes.shape[1]
-    warp, flags = cv2.warpAffine, flags | cv2.WARP_INVERSE_MAP
-    for i in range(lo, hi):
-        warp(planes[i], maps[i], (size, size), out[i], flags, cv2.BORDER_CONSTANT, 0)
-
-
 def _warp(planes: np.ndarray, maps: np.ndarray, flags: int) -> np.ndarray:
-    """Warps each (S, S[, C]) image of ``planes`` (B, S, S[, C <= 4]) by its inverse map; zeros outside.
-
-    The patches are split over torch's intra-op thread count (the training step's threads,
-    idle while its batch is made). OpenCV releases the GIL in each warp, but a 64 px warp is too
-    small for its own threading, so that is switched off meanwhile: 300 colour patches took
-    2.1 ms on 2 cores against 3.9 ms in one thread (3.1 ms with OpenCV's threads left on).
-    """
+    """Warps each (S, S[, C]) image of ``planes`` (B, S, S[, C <= 4]) by its inverse map; zeros outside."""
+    # Split over two Python threads (OpenCV releases the GIL) this was 1.2-1.6x faster alone but
+    # no faster inside make_batch, where the step's OpenMP threads hold the cores: one loop.
     out = np.empty_like(planes)
-    b = len(planes)
-    workers = min(torch.get_num_threads(), b // 32)
-    if workers < 2:
-        _warp_range(planes, maps, out, flags, 0, b)
-        return out
-    bounds = np.linspace(0, b, workers + 1).astype(int)
-    cv_threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        pool = _threads(workers)
-        jobs = [pool.submit(_warp_range, planes, maps, out, flags, lo, hi) for lo, hi in pairwise(bounds)]
-        for job in jobs:
-            job.result()
-    finally:
-        cv2.setNumThreads(cv_threads)
+    size, warp, flags = planes.shape[1], cv2.warpAffine, flags | cv2.WARP_INVERSE_MAP
+    for i in range(len(planes)):
+        warp(planes[i], maps[i], (size, size), out[i], flags, cv2.BORDER_CONSTANT, 0)
     return out
 
 

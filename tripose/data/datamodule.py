@@ -43,9 +43,10 @@ class TripletBatches(IterableDataset):
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
         p_real_background: float = 0.0, base_seeds: dict[str, int] | None = None,
-        position: Callable[[], tuple[int, int]] | None = None,
+        position: Callable[[], tuple[int, int]] | None = None, input_dtype: torch.dtype = torch.float32,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
+        self.input_dtype = input_dtype
         gens = {"sampler": sampler.generator, "background": getattr(background, "generator", None),
                 "color": getattr(color, "generator", None)}
         base_seeds = base_seeds or {}
@@ -62,12 +63,13 @@ class TripletBatches(IterableDataset):
         # in-plane roll's OpenCV warps take, saving a transposition per batch.
         train.rgb = train.rgb.contiguous(memory_format=torch.channels_last)
         self._rgb_hwc = train.rgb.permute(0, 2, 3, 1)
-        # Templates never change, so their input planes are built once (float16, about 2 bytes per
-        # plane and pixel); anchors' depend on the fill and are built every step.
+        # Templates never change, so their input planes are built once, 2 bytes per plane and
+        # pixel: bfloat16 when the batches are (copied in as they are), else float16.
         normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
+        store = torch.bfloat16 if input_dtype == torch.bfloat16 else torch.float16
         self.db_x = torch.cat([
             fmt(db.rgb[i: i + 1024].float() / 255, db.depth[i: i + 1024].float(),
-                None if normals is None else normals[i: i + 1024]).half()
+                None if normals is None else normals[i: i + 1024]).to(store)
             for i in range(0, len(db), 1024)
         ])
 
@@ -85,7 +87,8 @@ class TripletBatches(IterableDataset):
             yield self.make_batch()
 
     def make_batch(self, return_raw: bool = False):
-        """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers; plus objects and poses.
+        """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers (in ``input_dtype``); plus
+        objects and poses.
 
         With ``return_raw``, also the patches before normalisation (for previews):
         ``rgb_<role>`` (B, 3, S, S) and ``depth_<role>`` (B, 1, S, S) for anchor, puller, pusher.
@@ -108,14 +111,20 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
-        # One output buffer: the anchors' planes are written straight in, the templates' float16
-        # planes converted while copied in.
+        # One output buffer in the network's input dtype (bfloat16 under the CPU trainer's
+        # bf16-mixed, which would cast the batch to it in every step anyway). The anchors' planes
+        # are written straight in, the templates' copied in (converted from float16 for float32).
+        # Channels-last, the network's layout, would save it one more pass but cost as much here:
+        # the planes' writes become strided.
         n = len(a)
-        x = torch.empty((3 * n, *self.db_x.shape[1:]), dtype=torch.float32)
+        x = torch.empty((3 * n, *self.db_x.shape[1:]), dtype=self.input_dtype)
         self.fmt(rgb_a, depth_a, out=x[:n])
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
         for j, (role, idx) in enumerate((("puller", p), ("pusher", k)), start=1):
-            x[j * n: (j + 1) * n] = torch.index_select(self.db_x, 0, idx)
+            if self.db_x.dtype == x.dtype:
+                torch.index_select(self.db_x, 0, idx, out=x[j * n: (j + 1) * n])
+            else:
+                x[j * n: (j + 1) * n] = torch.index_select(self.db_x, 0, idx)
             if return_raw:
                 raw.update({f"rgb_{role}": db.rgb[idx].float() / 255, f"depth_{role}": db.depth[idx].float()})
         batch = {
@@ -207,6 +216,8 @@ class TriposeDataModule(L.LightningDataModule):
         p_real_background: probability that a rendered anchor gets the surroundings of a real
             training crop as background instead of the noise (0: off).
         render_workers: processes that render the sets on a cache miss (same sets for any count).
+        input_dtype: dtype of the training batches' ``x``: bfloat16 under a bf16 trainer
+            (``tripose.train`` sets it from ``trainer.precision``), else float32.
     """
 
     def __init__(
@@ -232,8 +243,10 @@ class TriposeDataModule(L.LightningDataModule):
         p_real: float | None = None,
         p_real_background: float = 0.0,
         render_workers: int = 1,
+        input_dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__()
+        self.input_dtype = input_dtype
         if render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {render_workers}")
         self.render_workers = render_workers
@@ -328,6 +341,7 @@ class TriposeDataModule(L.LightningDataModule):
             self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
             self.batch_size, self.steps_per_epoch, self.inplane, self.color, self.p_real_background,
             base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
+            input_dtype=self.input_dtype,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 

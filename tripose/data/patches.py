@@ -194,8 +194,12 @@ def normalize_rgb(rgb: torch.Tensor, mode: str = "patch", out: torch.Tensor | No
     if mode == "patch":
         return standardize_rgb(rgb) if out is None else out.copy_(standardize_rgb(rgb))
     if mode == "fixed":
-        # (rgb - mean) / std, in two in-place passes over the output and no temporary.
-        return torch.sub(rgb, _FIXED_MEAN, out=out).div_(_FIXED_STD)
+        if out is None or out.dtype == rgb.dtype:
+            # (rgb - mean) / std, in two in-place passes over the output and no temporary.
+            return torch.sub(rgb, _FIXED_MEAN, out=out).div_(_FIXED_STD)
+        # Into another dtype (a bfloat16 batch): rgb / std - mean / std in one pass, computed in
+        # rgb's precision and rounded once into ``out``.
+        return torch.add(torch.tensor(-_FIXED_MEAN / _FIXED_STD, dtype=rgb.dtype), rgb, alpha=1 / _FIXED_STD, out=out)
     raise ValueError(f"patch.rgb_norm: unknown mode {mode!r}; choose from {list(RGB_NORMS)}")
 
 
@@ -237,11 +241,12 @@ class InputFormat:
             depth: (B, 1, S, S) normalised depth in [0, 1].
             normals: optional (B, 3, S, S) precomputed normals of ``depth``; computed when needed
                 and not given.
-            out: optional (B, C, S, S) float32 tensor to write into (e.g. a slice of a batch
-                buffer), which saves stacking the planes and copying the stack.
+            out: optional (B, C, S, S) tensor to write into (e.g. a slice of a batch buffer, of
+                any floating dtype and memory layout), which saves stacking the planes and
+                copying the stack.
 
         Returns:
-            (B, C, S, S) float32 input (``out`` when given).
+            (B, C, S, S) input, float32 (``out`` when given).
         """
         planes = {"rgb": 3, "depth": 1, "normals": 3}
         total = sum(planes[c] for c in self.channels)

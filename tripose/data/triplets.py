@@ -108,13 +108,21 @@ class TripletSampler:
         self._order = torch.argsort(db_obj, stable=True)
         self._counts = torch.bincount(db_obj)
         self._starts = torch.cumsum(self._counts, 0) - self._counts
+        # Each object's template quaternions in one zero-padded row, (n_obj, W, 4), W the largest
+        # count, and their indices (-1 past the count): the template nearest to a rolled anchor
+        # is then an argmax over its object's templates alone, not over all of S_db.
+        slot = torch.arange(int(self._counts.max()))
+        valid = slot[None] < self._counts[:, None]
+        idx = self._order[(self._starts[:, None] + slot[None]).clamp(max=len(db_obj) - 1)]
+        self._obj_q = torch.where(valid[..., None], db_q[idx], 0.0)
+        self._obj_idx = torch.where(valid, idx, -1)
 
     def nearest(self, obj: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """Index of the template of object ``obj`` nearest to pose ``q``; (B,), (B, 4) -> (B,)."""
-        # The angle 2 acos|q . d| falls as |q . d| grows: one matrix product instead of B x M angles.
-        dots = (q @ self.db_q.T).abs()  # (B, M)
-        dots = torch.where(self.db_obj[None, :] == obj[:, None], dots, -1.0)
-        return dots.argmax(dim=1)
+        # The angle 2 acos|q . d| falls as |q . d| grows. Padding slots dot to 0 and come after
+        # the object's templates, so argmax (the first maximum) never picks one.
+        dots = torch.bmm(self._obj_q[obj], q[:, :, None]).squeeze(2).abs_()  # (B, W)
+        return self._obj_idx[obj, dots.argmax(dim=1)]
 
     def _anchors(self, batch: int) -> torch.Tensor:
         # Drawn with replacement, as every step is a fresh online draw: a data.batch_size larger

@@ -111,7 +111,10 @@ def _brute_force(q: torch.Tensor, db: torch.Tensor, k: int, rows: int = 512, col
         best_d = best_j = None
         for t in range(0, len(db), cols):
             block = torch.addmm(sq[None, t: t + cols], qc, db[t: t + cols].T, alpha=-2)
-            dk, jk = torch.topk(block, min(k, block.shape[1]), dim=1, largest=False)
+            if k == 1:  # a plain reduction: ~1.5x faster than a top-1
+                dk, jk = block.min(dim=1, keepdim=True)
+            else:
+                dk, jk = torch.topk(block, min(k, block.shape[1]), dim=1, largest=False)
             jk += t
             if best_d is not None:  # keep the k best of the previous blocks' and this one's
                 dk, pos = torch.topk(torch.cat([best_d, dk], 1), k, dim=1, largest=False)
