@@ -52,11 +52,11 @@ def main(sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000), queries: int = 1
         pick = torch.randint(n, (queries,), generator=g)
         q = db[pick] + 0.05 * torch.randn(queries, db.shape[1], generator=g)
         reps = 3 if n <= 100_000 else 1
-        torch_index = Index(db, "torch")  # tripose's fallback: chunked matrix products
+        torch_index = Index(db, "torch")  # tripose's fallback: blocked matrix products
         t_bf, (_, brute) = timed(lambda: torch_index.search(q, 1), reps)
         brute = brute[:, 0]
         if not HAVE_FAISS:
-            rows.append({"templates": n, "method": "torch (chunked matmul)", "build_s": 0.0, "search_s": t_bf, "recall": 1.0})
+            rows.append({"templates": n, "method": "torch (blocked matmul)", "build_s": 0.0, "search_s": t_bf, "recall": 1.0})
             continue
         found = {}
         for kind, label in (("flat", "faiss flat"), ("ivf", "faiss IVF (nprobe 16)"), ("hnsw", "faiss HNSW (M 32, ef 128)")):
@@ -71,7 +71,7 @@ def main(sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000), queries: int = 1
         flat = found["flat"]
         for r, kind in zip(rows[-3:], ("flat", "ivf", "hnsw")):
             r["recall"] = float((found[kind] == flat).float().mean())
-        rows.insert(len(rows) - 3, {"templates": n, "method": "torch (chunked matmul)", "build_s": 0.0, "search_s": t_bf,
+        rows.insert(len(rows) - 3, {"templates": n, "method": "torch (blocked matmul)", "build_s": 0.0, "search_s": t_bf,
                                     "recall": float((brute == flat).float().mean())})
     return rows
 

@@ -69,11 +69,11 @@ def main() -> None:
                  f"{_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating with training steps, "
                  "so both see the same machine (this VM drifts by 20-30%). What bounds it now: "
                  + " and ".join(f"{r['stage'].split(' (')[0].split(',')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
-                 "The roll runs as OpenCV warps on uint8 colour, split over the step's threads; the octaves are one "
+                 "The roll runs as OpenCV warps on uint8 colour (two threads were no faster inside a batch); the octaves are one "
                  "GEMM per octave and term plus one wide GEMM, in bfloat16 (`noise.gemm_dtype=auto`); noises drawn "
                  "from their parameters alone fill the planes without packing them. The noise is drawn fresh for "
                  "every background, as in the paper (`noise.bank` reuses octave fields but changed training).",
-                 "Where the fractal batch's time goes (stages measured separately; the fill includes the noise):\n\n"
+                 "Where the fractal batch's time goes (stages timed in turn, apart from the batch; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]
     # --- training step (issue 5) ------------------------------------------------------------

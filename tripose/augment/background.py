@@ -226,8 +226,8 @@ class FractalNoise(BackgroundNoise):
         octaves: number of octaves.
         gain: amplitude factor from one octave to the next.
         min_span: smallest value range of a plane after stretching.
-        bank: 0 (the default, as in the paper) draws every background's octaves afresh (the
-            octaves are ~30% of a batch's time); ``n`` keeps ``n`` batches' worth of octave fields and redraws a ``refresh``
+        bank: 0 (the default, as in the paper) draws every background's octaves afresh (about
+            a quarter of a batch's time); ``n`` keeps ``n`` batches' worth of octave fields and redraws a ``refresh``
             share of a batch each call. Each background is then a random field of the bank in
             one of its 8 flips/transposes and 24 channel orders, with its own contrast
             stretch, so no two backgrounds repeat, and no field lives longer than a few
