@@ -246,7 +246,7 @@ class InputFormat:
                 copying the stack.
 
         Returns:
-            (B, C, S, S) input, float32 (``out`` when given).
+            (B, C, S, S) input: ``out`` when given (in its dtype), else a float32 tensor.
         """
         planes = {"rgb": 3, "depth": 1, "normals": 3}
         total = sum(planes[c] for c in self.channels)

@@ -100,9 +100,10 @@ def _brute_force(q: torch.Tensor, db: torch.Tensor, k: int, rows: int = 512, col
     """Exact k-NN by blocks of (rows queries x cols templates); (Q, D), (M, D) -> (Q, k) each.
 
     10k queries against 1M templates would be a 40 GB distance matrix; even one 512-query strip
-    of it (2 GB) made every pass a trip to memory (101 s for 10k x 1M here). A 32 MB block is
-    one fused ``|d|^2 - 2 q.d`` product and one top-k, merged into the running best; the
-    queries' own ``|q|^2`` is added to the k survivors only (it does not change their order).
+    of it (2 GB) made every pass a trip to memory (101 s for 10k x 1M here, 18 s now). A 32 MB
+    block is one fused ``|d|^2 - 2 q.d`` product and one reduction (``min`` for k = 1, else a
+    top-k), merged into the running best; the queries' own ``|q|^2`` is added to the k
+    survivors only (it does not change their order).
     """
     sq, cols = (db * db).sum(1), max(cols, k)  # every block can then fill the k slots
     ds, js = [], []
