@@ -127,6 +127,11 @@ def main() -> None:
                                 ROOT / "docs" / "figures" / "time_to_accuracy_bench.png")
     sections[-1] += f"\n\n![validation classification per epoch]({fig.relative_to(ROOT / 'docs')})"
     sections += mem_section
+    # --- GPU ----------------------------------------------------------------------------------
+    sections += ["## GPU", (f"{torch.cuda.get_device_name(0)} present, but these benchmarks time the CPU path only."
+                            if torch.cuda.is_available() else
+                            "No GPU on this machine: no GPU figures. `trainer=gpu` (bf16-mixed) runs the same code; "
+                            "no GPU machine was lent to this task to measure it.")]
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
         ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "
