@@ -10,13 +10,7 @@ import torch
 
 def median_time(fn: Callable[[], object], repeats: int) -> float:
     """Median seconds of ``repeats`` calls of ``fn`` after one warm-up call."""
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return statistics.median(ts)
+    return interleaved_times([fn], repeats)[0]
 
 
 def interleaved_times(fns: list[Callable[[], object]], repeats: int) -> list[float]:

@@ -59,7 +59,7 @@ def main(batch: int = 300, steps: int = 40) -> dict:
     fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
     out = {}
     for precision in ("bf16-mixed", "32-true"):
-        # The batch as tripose.train makes it for this precision (bfloat16 channels-last for bf16).
+        # The batch as tripose.train makes it for this precision (bfloat16 for bf16-mixed).
         x = TripletBatches(train, db, sampler, FractalNoise(), fmt, batch, 1, input_dtype=input_dtype(precision)).make_batch()
         net = DescriptorNet(4, 32, 64)
         loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)

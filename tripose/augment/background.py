@@ -178,8 +178,7 @@ class BackgroundNoise(AugmentationBase2D):
         b, _, h, w = rgb.shape
         self._params = params = self.forward_parameters((b, 5, h, w))
         bg_rgb, bg_depth = self.draw(params, rgb)  # draw reads rgb's shape only
-        m = mask.to(rgb.dtype)
-        rgb_out, depth_out = torch.lerp(bg_rgb, rgb, m), torch.lerp(bg_depth, depth, m)
+        rgb_out, depth_out = fill(rgb, depth, mask, bg_rgb, bg_depth)
         if not self.draws_in_unit_range:
             rgb_out.clamp_(0, 1), depth_out.clamp_(0, 1)
         return rgb_out, depth_out
