@@ -5,6 +5,7 @@ defaults:
   - patch: default
   - noise: fractal
   - augment: default
+  - lighting: fixed
   - model: wohlhart
   - loss: dynamic
   - optimizer: adam

@@ -92,8 +92,12 @@ def test_bad_inputs_name_the_problem(runs):
     with pytest.raises(ValueError, match="bbox=.*or a center"):
         p.predict(view.rgb, LINEMOD_K, depth=view.depth)
     q = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
-    with pytest.raises(ValueError, match="cannot estimate the distance"):
+    assert q.crop == "box"  # colour only: data.crop=auto cuts on the box
+    with pytest.raises(ValueError, match=r"box crops \(data.crop=box\): give bbox"):
         q.predict(view.rgb, LINEMOD_K, center=[320, 240])
+    c = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "data.crop=centre"])
+    with pytest.raises(ValueError, match="cannot estimate the distance"):
+        c.predict(view.rgb, LINEMOD_K, center=[320, 240])
 
 
 def test_cli_prints_json(runs, tmp_path):

@@ -125,7 +125,8 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     if info is None or not hasattr(objects, "gt_box"):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
-                  bool(cfg.retrieval.refine), bf16, index=index)  # the templates embedded above
+                  bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
+                  crop=dm.patch.crop, box_scale=dm.patch.box_scale)
     rows, frames = [], {}
     for i in range(len(test)):
         frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(test.obj[i]))

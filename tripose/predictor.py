@@ -22,11 +22,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from tripose.data.crop import CROPS, box_window, cut_box
 from tripose.data.patches import InputFormat, extract
 from tripose.data.sets import SampleSet
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
-from tripose.render.renderer import View
+from tripose.data.view import View
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match
@@ -91,12 +92,22 @@ class Predictor:
         backend, kind: the retrieval index (:class:`tripose.retrieval.index.Index`).
         index: the templates' index when the caller has already embedded them with ``net``
             (``tripose.evaluate``); built here otherwise.
+        crop: how the run's templates were cut (``data.crop``): ``box`` cuts each detection on its
+            box in one pass (:mod:`tripose.data.crop`), ``centre`` searches for the 3D centre.
+        box_scale: a box crop's window side over the box's larger side (``patch.box_scale``).
     """
 
     def __init__(
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
+        crop: str = "centre", box_scale: float = 1.2,
     ) -> None:
+        if crop not in CROPS:
+            raise ValueError(f"data.crop must be one of {list(CROPS)}, got {crop!r}")
+        if crop == "box" and (db.centre is None or db.focal is None):
+            raise ValueError("box crops need each template's centre and focal length (templates cut by an older "
+                             "tripose: delete the run's template cache to render them again)")
+        self.crop, self.box_scale = crop, float(box_scale)
         self.net, self.fmt, self.db, self.names, self.size = net.eval(), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
         self.cube = fmt.cube
@@ -124,7 +135,7 @@ class Predictor:
         dm = build_datamodule(cfg)
         dm.setup("predict")
         return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
-                   cfg.retrieval.backend, cfg.retrieval.kind)
+                   cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
@@ -204,6 +215,10 @@ class Predictor:
             x, y, bw, bh = (float(v) for v in box)
             if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
                 raise ValueError(f"bbox {list(box)} is not inside the {w}x{h} image (x, y, w, h in pixels)")
+        if self.crop == "box":
+            if box is None:
+                raise ValueError("this run's patches are box crops (data.crop=box): give bbox=[x, y, w, h], not a centre")
+            return self._one_box(view, K, [x, y, bw, bh], depth)
         if centre is not None:
             u, v = (float(c) for c in centre)
             if not (0 <= u < w and 0 <= v < h):
@@ -262,6 +277,38 @@ class Predictor:
             X, z = X_new, z_new
             if done:
                 break
+        _, m, Rc, X = answer
+        return self._prediction(m, Rc, X)
+
+    def _one_box(self, view: View, K: np.ndarray, box: list[float], depth: np.ndarray | None) -> Prediction:
+        """A box crop: one cut on the box, one match; the centre follows from the matched template.
+
+        The template shows its object at the same size in its patch as the query does, so the
+        object centre sits at the same metric offsets across the patch axis, at the template's
+        depth scaled by the ratio of the two patches' focal lengths. With depth channels, the
+        depth cube is centred again on that estimate and matched once more.
+        """
+        x, y, bw, bh = box
+        if depth is not None:
+            r = max(2, int(0.1 * min(bw, bh)))
+            u, v = int(x + bw / 2), int(y + bh / 2)
+            win = depth[max(0, v - r): v + r + 1, max(0, u - r): u + r + 1]
+            win = win[win > 0]
+        z = float(np.median(win)) + self.cube / 4 if depth is not None and win.size else None
+        if z is None:  # no depth: the templates' typical distance at this window's scale
+            _, _, half = box_window(K, box, 1.0, self.box_scale)
+            z = float((self.db.centre[:, 2] / self.db.focal).median()) * self.size * K[0, 0] / (2 * half)
+        answer = None
+        for _ in range(2 if self.fmt.needs_depth else 1):
+            cut = cut_box(view, box, max(z, self.cube), self.cube, self.size, self.box_scale)
+            xin = self.fmt(torch.from_numpy(cut.patch.rgb)[None], torch.from_numpy(cut.patch.depth)[None])
+            m = self.match_inputs(xin)
+            best = int(m.neighbours[0, 0])
+            c = self.db.centre[best].double().numpy()
+            X = cut.Rc.T @ np.array([c[0], c[1], c[2] * cut.focal / float(self.db.focal[best])])
+            if answer is None or float(m.distance[0]) < answer[0]:
+                answer = (float(m.distance[0]), m, cut.Rc, X)
+            z = float(np.linalg.norm(X))
         _, m, Rc, X = answer
         return self._prediction(m, Rc, X)
 

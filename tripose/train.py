@@ -13,12 +13,14 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from tripose.augment.inplane import InplaneJitter
-from tripose.config import validate
+from tripose.config import ConfigError, validate
+from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
 from tripose.io import atomic_path, write_json_atomic
 from tripose.lit.module import TriposeModule
+from tripose.render.lighting import LightSpec
 from tripose.resume import resume_config
 from tripose.run_dir import RunDirError
 from tripose.runtime import keep_freed_memory
@@ -27,13 +29,14 @@ from tripose.runtime import keep_freed_memory
 def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
     """The datamodule described by ``cfg.data``, ``cfg.views``, ``cfg.patch`` and ``cfg.noise``."""
     d = cfg.data
+    fmt = InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube)
     return TriposeDataModule(
         objects=instantiate(d.objects),
         views=ViewSpec(**cfg.views),
-        patch=PatchSpec(size=cfg.patch.size, cube=cfg.patch.cube, render_scale=cfg.patch.render_scale),
+        patch=patch_spec(cfg, fmt),
         val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
         test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
-        fmt=InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube),
+        fmt=fmt,
         background=instantiate(cfg.noise),
         inplane=InplaneJitter(cfg.augment.inplane_deg),
         color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
@@ -49,7 +52,29 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         p_real_background=d.get("p_real_background", 0.0),
         render_workers=cfg.get("render_workers", 1),
         input_dtype=input_dtype(cfg.trainer.get("precision")),
+        lighting=light_spec(cfg),
     )
+
+
+def light_spec(cfg: DictConfig) -> LightSpec | None:
+    """The ``lighting`` group as a :class:`LightSpec` (None when no set is lit); errors name the key."""
+    lg = cfg.get("lighting")
+    if lg is None or not lg.get("sets"):
+        return None
+    kw = {k: (tuple(v) if k in ("sets", "intensity", "ambient", "metallic", "roughness") else v) for k, v in lg.items()}
+    try:
+        return LightSpec(**kw)
+    except TypeError as e:
+        raise ConfigError(f"lighting: {e}") from None
+
+
+def patch_spec(cfg: DictConfig, fmt: InputFormat) -> PatchSpec:
+    """The patch geometry of ``cfg.patch`` with the crop mode of ``data.crop`` (``auto``: box
+    crops for colour-only channel sets, :func:`tripose.data.crop.resolve_crop`)."""
+    p = cfg.patch
+    return PatchSpec(size=p.size, cube=p.cube, render_scale=p.render_scale,
+                     crop=resolve_crop(str(cfg.data.get("crop", "auto")), fmt.needs_depth),
+                     box_scale=float(p.get("box_scale", 1.2)))
 
 
 def input_dtype(precision) -> torch.dtype:

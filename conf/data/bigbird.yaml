@@ -6,6 +6,7 @@
 data:
   name: bigbird
   root: null
+  crop: auto             # centre | box (from the box of the object mask) | auto (box for colour-only channels)
   objects_list: null     # object folder names (null: every folder with calibration.h5)
   cameras: [1, 2, 3, 4, 5]
   angle_step: 9          # turntable degrees between used captures (multiple of 3)

@@ -5,6 +5,7 @@
 data:
   name: linemod
   root: null             # the BOP dataset root (holds models/ and the split folder)
+  crop: auto             # centre | box (window from the GT box: bbox_visib, as a detector gives) | auto (box for colour-only channels)
   split: test            # split folder with the posed frames
   scenes: null           # scene ids (null: all)
   obj_ids: null          # object ids (null: every object in the scenes' GT)

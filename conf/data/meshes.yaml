@@ -2,6 +2,9 @@
 # `python -m tripose.train data=meshes data.root=/path/to/models data.units=0.001`
 name: meshes
 root: null
+# Patch windows: centre (the cube around the 3D centre) | box (the 2D box: what a colour-only
+# user has) | auto (box when patch.channels need no depth, else centre).
+crop: auto
 units: 1.0               # metres per model unit (0.001 for millimetres)
 objects:
   _target_: tripose.data.meshes.MeshObjects

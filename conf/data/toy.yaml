@@ -1,6 +1,9 @@
 # Embedded toy objects, generated from primitives (nothing shipped as files).
 name: toy
 root: null
+# Patch windows: centre (the cube around the 3D centre) | box (the 2D box: what a colour-only
+# user has) | auto (box when patch.channels need no depth, else centre).
+crop: auto
 num_objects: 6
 object_seed: 0
 objects:

@@ -27,10 +27,11 @@ import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
+from tripose.data.crop import mask_box
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
 from tripose.render.mesh import load_mesh
-from tripose.render.renderer import View
+from tripose.data.view import View
 
 DEPTH_UNIT = 1e-4  # BigBIRD depth: value / 10000 = metres
 _MESHES = ("textured_meshes/optimized_poisson_texture_mapped_mesh.obj", "textured_meshes/*.obj", "meshes/poisson.ply")
@@ -194,13 +195,14 @@ class BigBirdObjects:
             mask = np.ones((h, w), bool)
         return View(rgb=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth=depth, mask=mask, K=K, R=np.eye(3), t=np.zeros(3)), has_depth
 
-    def real_samples(self, cube: float, size: int) -> dict[str, np.ndarray]:
-        """One crop per object, camera and turntable angle. ``scene`` is the camera, ``frame`` the angle.
+    def real_samples(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> dict[str, np.ndarray]:
+        """One crop per object, camera and turntable angle. ``scene`` is the camera, ``frame`` the angle;
+        ``box`` crops take their window from the box of the object's mask.
 
         Returns:
             The arrays of :meth:`tripose.data.realcrop.RealCrops.arrays`; masks are the object's.
         """
-        crops = RealCrops(cube, size)
+        crops = RealCrops(cube, size, crop, box_scale)
         angles = range(0, 360, self.angle_step)
         jobs = [(i, o, c, a) for i, o in enumerate(self.objects) for c in self.cameras for a in angles]
         for i, o, c, a in tqdm(jobs, desc="cut BigBIRD crops", leave=False):
@@ -208,7 +210,14 @@ class BigBirdObjects:
                 continue  # captures are not always complete
             R, t = self.pose(o, c, a)
             view, has_depth = self.read_view(o, c, a)
-            crops.add(view, R, R @ self.centre(o) + t, i, c, a, 1.0, has_depth, f"{self.root / o}/NP{c}_{a}")
+            where = f"{self.root / o}/NP{c}_{a}"
+            box = None
+            if crop == "box":
+                box = mask_box(view.mask) if not view.mask.all() else None
+                if box is None:
+                    raise ValueError(f"{where}: data.crop=box needs the object's box, but its mask "
+                                     f"({self.root / o / 'masks'}) is missing or empty")
+            crops.add(view, R, R @ self.centre(o) + t, i, c, a, 1.0, has_depth, where, box)
         if len(crops) == 0:
             raise FileNotFoundError(f"no BigBIRD image NP{self.cameras}_<angle>.jpg found under {self.root} for {self.objects}")
         return crops.arrays()

@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
 from tripose.render.mesh import load_mesh
-from tripose.render.renderer import View
+from tripose.data.view import View
 
 MM = 0.001
 
@@ -207,6 +207,10 @@ class BopObjects:
 
     def instances(self) -> list[tuple[int, int, int, np.ndarray, np.ndarray, float]]:
         """GT instances kept by the filters: (scene, frame, object index, R (3,3), t (3,) m, visib)."""
+        return [(s, f, o, R, t, vis) for s, f, _, o, R, t, vis in self._kept()]
+
+    def _kept(self) -> list[tuple[int, int, int, int, np.ndarray, np.ndarray, float]]:
+        """As :meth:`instances`, with each instance's position in its frame's GT list after the frame."""
         index = {o: i for i, o in enumerate(self.obj_ids)}
         out = []
         for s in self.scenes:
@@ -222,13 +226,30 @@ class BopObjects:
                         continue
                     R = np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
                     t = np.asarray(g["cam_t_m2c"], np.float64) * MM
-                    out.append((s, int(f), index[o], R, t, float(vis)))
+                    out.append((s, int(f), k, index[o], R, t, float(vis)))
         if not out:
             raise ValueError(
                 f"no GT instance of objects {self.obj_ids} in {self.root / self.split} scenes {self.scenes} "
                 f"has visib_fract >= data.min_visib={self.min_visib}"
             )
         return out
+
+    def instance_box(self, scene: int, frame: int, k: int) -> list[float]:
+        """The GT detection box [x, y, w, h] of the ``k``-th GT instance of a frame: ``bbox_visib``
+        (what a detector sees), else ``bbox_obj``.
+
+        Raises:
+            ValueError: naming scene_gt_info.json and the frame when the instance has no box.
+        """
+        _, _, info = self._gt[scene]
+        where = self.scene_dir(scene) / "scene_gt_info.json"
+        entries = info.get(str(frame), [])
+        entry = entries[k] if k < len(entries) else {}
+        box = entry.get("bbox_visib") or entry.get("bbox_obj")
+        if not box or len(box) != 4 or box[2] <= 0 or box[3] <= 0:
+            raise ValueError(f"{where}: frame {frame}, instance {k} has no bbox_visib/bbox_obj box "
+                             f"(got {box!r}), which data.crop=box needs")
+        return [float(b) for b in box]
 
     def gt_box(self, scene: int, frame: int, obj: int) -> list[float]:
         """The GT detection box [x, y, w, h] (``bbox_visib``, else ``bbox_obj``) of object index
@@ -277,26 +298,29 @@ class BopObjects:
             depth[~np.isfinite(depth) | (depth < 0)] = 0.0
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth, K, path
 
-    def real_samples(self, cube: float, size: int) -> dict[str, np.ndarray]:
-        """Cuts every kept GT instance into a patch (see :mod:`tripose.data.realcrop`).
+    def real_samples(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> dict[str, np.ndarray]:
+        """Cuts every kept GT instance into a patch (see :mod:`tripose.data.realcrop`); ``box``
+        crops take their window from the instance's GT box (:meth:`instance_box`).
 
         Returns:
             The arrays of :meth:`tripose.data.realcrop.RealCrops.arrays`; the mask marks the
             pixels inside the photo (BOP gives no object masks).
         """
         by_frame: dict[tuple[int, int], list] = {}
-        for s, f, o, R, t, vis in self.instances():
-            by_frame.setdefault((s, f), []).append((o, R, t, vis))
-        crops = RealCrops(cube, size)
+        for s, f, k, o, R, t, vis in self._kept():
+            # Boxes are read up front: a missing one fails before any image is read.
+            box = self.instance_box(s, f, k) if crop == "box" else None
+            by_frame.setdefault((s, f), []).append((o, R, t, vis, box))
+        crops = RealCrops(cube, size, crop, box_scale)
         for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
             rgb, depth, K, path = self.read_frame(s, f)
             h, w = rgb.shape[:2]
             view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
                         mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
-            for o, R, t, vis in insts:
+            for o, R, t, vis, box in insts:
                 centre = R @ self.centre(self.obj_ids[o]) + t
                 where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
-                crops.add(view, R, centre, o, s, f, vis, depth is not None, where)
+                crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box)
         return crops.arrays()
 
 

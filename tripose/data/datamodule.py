@@ -29,6 +29,7 @@ from tripose.data.sets import (
 from tripose.data.streams import reseed
 from tripose.data.triplets import TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.render.lighting import LightSpec
 
 
 class TripletBatches(IterableDataset):
@@ -218,6 +219,7 @@ class TriposeDataModule(L.LightningDataModule):
         render_workers: processes that render the sets on a cache miss (same sets for any count).
         input_dtype: dtype of the training batches' ``x``: bfloat16 under a bf16 trainer
             (``tripose.train`` sets it from ``trainer.precision``), else float32.
+        lighting: sampled lights of the rendered sets (config group ``lighting``), or None.
     """
 
     def __init__(
@@ -244,8 +246,10 @@ class TriposeDataModule(L.LightningDataModule):
         p_real_background: float = 0.0,
         render_workers: int = 1,
         input_dtype: torch.dtype = torch.float32,
+        lighting: LightSpec | None = None,
     ) -> None:
         super().__init__()
+        self.lighting = lighting
         self.input_dtype = input_dtype
         if render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {render_workers}")
@@ -300,7 +304,7 @@ class TriposeDataModule(L.LightningDataModule):
             names += ("test",)
         self.sets, self.cache_hits = build_sets(
             self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
-            self.cache_dir, names, self.render_workers,
+            self.cache_dir, names, self.render_workers, self.lighting,
         )
         if has_real:
             self._add_real()

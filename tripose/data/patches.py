@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import torch
 
-from tripose.render.renderer import View
+from tripose.data.view import View
 
 #: Channel names and how many network input planes each gives.
 CHANNELS: dict[str, int] = {"rgb": 3, "depth": 1, "normals": 3}
@@ -80,7 +80,10 @@ def _source_box(M: np.ndarray, big: int, shape: tuple[int, int], margin: int = 2
     return x0, y0, x1, y1
 
 
-def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, rotate: np.ndarray | None = None) -> RawPatch:
+def extract(
+    view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, rotate: np.ndarray | None = None,
+    half: float | None = None,
+) -> RawPatch:
     """Cuts the ``cube``-metre cube around ``center`` out of ``view`` as a ``size`` patch.
 
     The window is warped to an integer multiple of ``size`` with bilinear sampling, then
@@ -97,6 +100,9 @@ def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, r
             the homography ``K rotate K^-1`` and depth re-measured along the new axis), e.g.
             :func:`tripose.geometry.camera.ray_to_axis_rotation` to view an off-axis object
             the way an on-axis template sees it.
+        half: optional half side of the window in pixels (of the rotated image), centred on
+            ``center``'s projection, instead of the cube's front face (box crops,
+            :func:`box_crop`); depth is still normalised in the cube around ``center``.
     """
     K = np.asarray(view.K, np.float64)
     center = np.asarray(center, np.float64)
@@ -108,6 +114,9 @@ def extract(view: View, center: np.ndarray, cube: float = 0.4, size: int = 64, r
     if center[2] <= cube / 2:
         raise ValueError(f"object centre at z={center[2]:.3f} m is inside the near half of the cube")
     u0, v0, u1, v1 = cube_window(K, center, cube)
+    if half is not None:
+        u, v = (u0 + u1) / 2, (v0 + v1) / 2
+        u0, v0, u1, v1 = u - half, v - half, u + half, v + half
     k = max(1, math.ceil(max(u1 - u0, v1 - v0) / size))
     big = size * k
     sx, sy = big / (u1 - u0), big / (v1 - v0)

@@ -1,17 +1,17 @@
 """Patches of captured frames at known poses, shared by the dataset adapters (BOP, BigBIRD).
 
-A real object off the optical axis is seen along the ray through its centre. Each crop is cut
-after the virtual camera rotation that puts that centre on the axis (an exact homography), so
-it looks like an on-axis template of the pose ``Rc @ R``, which is the pose stored.
+A real object off the optical axis is seen along the ray through its centre (``centre`` crops)
+or its box centre (``box`` crops). Each crop is cut after the virtual camera rotation that puts
+that ray on the axis (an exact homography), so it looks like an on-axis template of the pose
+``Rc @ R``, which is the pose stored (:mod:`tripose.data.crop`).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from tripose.data.patches import extract
-from tripose.geometry.camera import ray_to_axis_rotation
+from tripose.data.crop import CROPS, cut_box, cut_centre
+from tripose.data.view import View
 from tripose.geometry.quaternion import matrix_to_quaternion
-from tripose.render.renderer import View
 
 
 class RealCrops:
@@ -20,18 +20,24 @@ class RealCrops:
     Args:
         cube: crop cube side, metres.
         size: patch side, pixels.
+        crop: ``centre`` or ``box`` (:mod:`tripose.data.crop`).
+        box_scale: a box crop's window side over the box's larger side.
     """
 
-    def __init__(self, cube: float, size: int) -> None:
-        self.cube, self.size = cube, size
-        self._cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "obj", "q", "scene", "frame", "visib", "has_depth")}
+    COLUMNS = ("rgb", "depth", "mask", "obj", "q", "centre", "focal", "scene", "frame", "visib", "has_depth")
+
+    def __init__(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> None:
+        if crop not in CROPS:
+            raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {crop!r}")
+        self.cube, self.size, self.crop, self.box_scale = cube, size, crop, box_scale
+        self._cols: dict[str, list] = {k: [] for k in self.COLUMNS}
 
     def __len__(self) -> int:
         return len(self._cols["obj"])
 
     def add(
         self, view: View, R: np.ndarray, centre: np.ndarray, obj: int, scene: int, frame: int,
-        visib: float = 1.0, has_depth: bool = True, where: str = "",
+        visib: float = 1.0, has_depth: bool = True, where: str = "", box: list[float] | None = None,
     ) -> None:
         """Cuts the crop of one instance.
 
@@ -41,12 +47,19 @@ class RealCrops:
             obj: object index; scene, frame: ids kept for reports and error messages.
             has_depth: whether the frame has measured depth at all.
             where: names the frame in error messages.
+            box: [x, y, w, h] detection box in pixels (the window of ``box`` crops; needed then).
         """
         if centre[2] <= self.cube / 2:
             raise ValueError(f"{where}: object centre at z={centre[2]:.3f} m is behind the camera or inside "
                              f"the crop cube ({self.cube} m)")
-        Rc = ray_to_axis_rotation(centre)
-        p = extract(view, centre, self.cube, self.size, rotate=Rc)
+        if self.crop == "box":
+            if box is None or len(box) != 4 or box[2] <= 0 or box[3] <= 0:
+                raise ValueError(f"{where}: data.crop=box needs the instance's 2D box, but it has "
+                                 f"{'none' if box is None else list(box)}")
+            cut = cut_box(view, box, float(np.linalg.norm(centre)), self.cube, self.size, self.box_scale, centre)
+        else:
+            cut = cut_centre(view, centre, self.cube, self.size)
+        p, Rc = cut.patch, cut.Rc
         s = self.size
         middle = p.depth[0, s // 4: 3 * s // 4, s // 4: 3 * s // 4]
         c = self._cols
@@ -55,6 +68,8 @@ class RealCrops:
         c["mask"].append(p.mask)
         c["obj"].append(obj)
         c["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
+        c["centre"].append(cut.centre.astype(np.float32))
+        c["focal"].append(np.float32(cut.focal))
         c["scene"].append(scene)
         c["frame"].append(frame)
         c["visib"].append(visib)
@@ -63,11 +78,12 @@ class RealCrops:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """rgb (N,3,S,S) uint8, depth (N,1,S,S) float16, mask (N,1,S,S) bool, obj (N,) int64,
-        q (N,4) float32, scene/frame (N,) int64, visib (N,) float32, has_depth (N,) bool."""
+        q (N,4) float32, centre (N,3) float32, focal (N,) float32, scene/frame (N,) int64,
+        visib (N,) float32, has_depth (N,) bool."""
         c = self._cols
         if not c["obj"]:
             raise ValueError("no real crop was cut")
-        out = {k: np.stack(c[k]) for k in ("rgb", "depth", "mask", "q")}
+        out = {k: np.stack(c[k]) for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
         out["obj"] = np.asarray(c["obj"], np.int64)
         out["scene"] = np.asarray(c["scene"], np.int64)
         out["frame"] = np.asarray(c["frame"], np.int64)

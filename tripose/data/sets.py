@@ -17,15 +17,17 @@ from tqdm.auto import tqdm
 
 from tripose.augment.background import SmoothColour
 from tripose.data.cache import load_or_build
+from tripose.data.crop import CROPS, Cut, box_window, cut_centre
 from tripose.data.patches import extract
 from tripose.data.triplets import nearest_templates
-from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation
+from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation, project
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
 from tripose.geometry.sampling import (
     hemisphere_viewpoints,
     inplane_angles,
     random_hemisphere_viewpoints,
 )
+from tripose.render.lighting import LIT_SETS, LightSpec, sample_lights
 from tripose.render.settings import render_settings
 
 
@@ -52,12 +54,28 @@ class ViewSpec:
 
 @dataclass(frozen=True)
 class PatchSpec:
-    """Patch geometry (config group ``patch``): side in pixels, cube side in metres, and the
-    render supersampling factor (views are rendered at ``size * render_scale``)."""
+    """Patch geometry (config group ``patch``, and ``data.crop``).
+
+    Attributes:
+        size: patch side in pixels.
+        cube: cube side in metres (the window of ``centre`` crops; depth is normalised in it).
+        render_scale: views are rendered at ``size * render_scale`` and area-averaged down.
+        crop: ``centre`` (the cube around the object's 3D centre) or ``box`` (a window on the
+            object's 2D box, :mod:`tripose.data.crop`).
+        box_scale: a box crop's window side over the box's larger side.
+    """
 
     size: int = 64
     cube: float = 0.4
     render_scale: int = 2
+    crop: str = "centre"
+    box_scale: float = 1.2
+
+    def __post_init__(self) -> None:
+        if self.crop not in CROPS:
+            raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {self.crop!r}")
+        if not self.box_scale >= 1.0:
+            raise ValueError(f"patch.box_scale must be >= 1 (the window holds the box), got {self.box_scale}")
 
 
 @dataclass(frozen=True)
@@ -82,6 +100,10 @@ class SampleSet:
         real: (N,) bool, captured (not rendered) samples. Their mask is the object's where the
             dataset has masks (BigBIRD), else every pixel inside the photo (BOP), so background
             fills touch only the studio background, or only padding and uncovered corners.
+        centre: optional (N, 3) float32 object centre in each patch's camera frame, metres.
+        focal: optional (N,) float32 focal length of each patch's camera, patch pixels (with
+            ``centre``: where the object centre projects and how far it is, which the Predictor
+            needs to turn a match into a translation; :class:`tripose.data.crop.Cut`).
     """
 
     rgb: torch.Tensor
@@ -90,6 +112,10 @@ class SampleSet:
     obj: torch.Tensor
     q: torch.Tensor
     real: torch.Tensor | None = None
+    centre: torch.Tensor | None = None
+    focal: torch.Tensor | None = None
+
+    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal")
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -101,16 +127,21 @@ class SampleSet:
     @classmethod
     def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
         t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
-        return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool))
+        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal") if k in a}
+        return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool), **extra)
 
     def subset(self, idx: torch.Tensor) -> SampleSet:
         """The samples at ``idx`` (a (K,) index or (N,) bool tensor)."""
-        return SampleSet(self.rgb[idx], self.depth[idx], self.mask[idx], self.obj[idx], self.q[idx], self.real[idx])
+        return SampleSet(*(None if getattr(self, f) is None else getattr(self, f)[idx] for f in self.FIELDS))
 
     @staticmethod
     def cat(sets: Sequence[SampleSet]) -> SampleSet:
-        """The sets one after the other."""
-        return SampleSet(*(torch.cat([getattr(s, f) for s in sets]) for f in ("rgb", "depth", "mask", "obj", "q", "real")))
+        """The sets one after the other (an optional field survives when every set has it)."""
+        def join(f: str) -> torch.Tensor | None:
+            parts = [getattr(s, f) for s in sets]
+            return None if any(p is None for p in parts) else torch.cat(parts)
+
+        return SampleSet(*(join(f) for f in SampleSet.FIELDS))
 
     def counts(self, num_objects: int) -> list[int]:
         """Samples per object index."""
@@ -130,21 +161,56 @@ def random_rotations(n: int, inplane_max: float, rng: np.random.Generator) -> np
     return np.stack([look_at_rotation(v, a) for v, a in zip(vs, angles)])
 
 
-def render_views(renderer: object, Rs: np.ndarray, ds: np.ndarray, patch: PatchSpec, desc: str = "") -> dict[str, np.ndarray]:
+def render_views(
+    renderer: object, Rs: np.ndarray, ds: np.ndarray, patch: PatchSpec, desc: str = "", lights: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
     """Renders the renderer's current mesh at rotations ``Rs`` (N, 3, 3) and distances ``ds``
-    (N,) on the optical axis, and cuts the patches: ``rgb`` (N, 3, S, S) uint8, ``depth``
-    (N, 1, S, S) float16, ``mask`` (N, 1, S, S) bool."""
+    (N,) on the optical axis, and cuts the patches as ``patch.crop`` says: ``rgb`` (N, 3, S, S)
+    uint8, ``depth`` (N, 1, S, S) float16, ``mask`` (N, 1, S, S) bool, ``q`` (N, 4) float32 pose
+    in the patch (``Rc @ R``: a box crop looks along its box centre's ray), ``centre`` (N, 3)
+    float32 object centre in the patch camera (metres) and ``focal`` (N,) float32 its focal
+    length in patch pixels (:class:`tripose.data.crop.Cut`). ``lights``: optional (N, 7) sampled
+    lights (:func:`tripose.render.lighting.sample_lights`), else the renderer's fixed light."""
     side = patch.size * patch.render_scale
-    rgb, depth, mask = [], [], []
-    for R, d in tqdm(zip(Rs, ds), total=len(Rs), desc=desc, leave=False, disable=not desc):
+    cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
+    for i, (R, d) in enumerate(tqdm(zip(Rs, ds), total=len(Rs), desc=desc, leave=False, disable=not desc)):
         t = np.array([0.0, 0.0, float(d)])
-        half = LINEMOD_K[0, 0] * patch.cube / 2 / d
-        K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
-        p = extract(renderer.render(K, R, t), t, patch.cube, patch.size)
-        rgb.append(np.round(p.rgb * 255).astype(np.uint8))
-        depth.append(p.depth.astype(np.float16))
-        mask.append(p.mask)
-    return {"rgb": np.stack(rgb), "depth": np.stack(depth), "mask": np.stack(mask)}
+        light = None if lights is None else lights[i]
+        if patch.crop == "box":
+            c = _render_box_crop(renderer, R, t, patch, light)
+        else:
+            half = LINEMOD_K[0, 0] * patch.cube / 2 / d
+            K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+            c = cut_centre(renderer.render(K, R, t, light), t, patch.cube, patch.size)
+        cols["rgb"].append(np.round(c.patch.rgb * 255).astype(np.uint8))
+        cols["depth"].append(c.patch.depth.astype(np.float16))
+        cols["mask"].append(c.patch.mask)
+        cols["q"].append(matrix_to_quaternion(c.Rc @ R).astype(np.float32))
+        cols["centre"].append(c.centre.astype(np.float32))
+        cols["focal"].append(np.float32(c.focal))
+    return {k: np.stack(v) for k, v in cols.items()}
+
+
+def _render_box_crop(renderer: object, R: np.ndarray, t: np.ndarray, patch: PatchSpec, light: np.ndarray | None) -> Cut:
+    """A box crop of the renderer's mesh at (R, t), rendered straight into its window.
+
+    The silhouette's box is the box of the projected vertices (exact for a mesh, and what a
+    pixel box [x, y, w, h] spans, [x - 0.5, x + w - 0.5]); the camera is then turned onto the box
+    centre's ray (pose ``Rc R``, ``Rc t``) and renders just the window, as a crop of a full frame
+    would show it after the homography, without the resampling.
+    """
+    side = patch.size * patch.render_scale
+    uv = project(LINEMOD_K, renderer.mesh_vertices @ R.T + t)
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    box = [lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1]]
+    point, Rc, half = box_window(LINEMOD_K, box, float(t[2]), patch.box_scale)
+    K = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+    # The light turns with the camera: ``light`` is given in the frame of the camera at (R, t).
+    if light is not None:
+        light = np.concatenate([Rc @ light[:3], light[3:]])
+    view = renderer.render(K, Rc @ R, Rc @ t, light)
+    p = extract(view, Rc @ point, patch.cube, patch.size, half=side / 2)
+    return Cut(p, Rc, Rc @ t, patch.size * LINEMOD_K[0, 0] / (2 * half))
 
 
 def render_patches(
@@ -155,6 +221,7 @@ def render_patches(
     patch: PatchSpec,
     desc: str,
     workers: int = 1,
+    lights: Sequence[np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Renders every mesh at its rotations and distances and cuts the patches.
 
@@ -166,6 +233,7 @@ def render_patches(
         distances: per object, (N_o,) distances of the object centre on the optical axis.
         workers: render processes; above 1, spawned workers with their own OpenGL contexts
             (:mod:`tripose.render.pool`) render chunks of views, with the same output.
+        lights: per object, optional (N_o, 7) sampled lights (:mod:`tripose.render.lighting`).
 
     Returns:
         Arrays as in :class:`SampleSet`.
@@ -174,16 +242,16 @@ def render_patches(
         from tripose.render.pool import render_in_workers
 
         chunks = render_in_workers(meshes, rotations, distances, patch.size * patch.render_scale,
-                                   partial(render_views, patch=patch), workers, desc)
+                                   partial(render_views, patch=patch), workers, desc, lights)
         per_obj = [{k: np.concatenate([c[k] for c in cs]) for k in cs[0]} for cs in chunks]
     else:
         per_obj = []
         for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
             renderer.set_mesh(mesh)
-            per_obj.append(render_views(renderer, Rs, ds, patch, f"render {desc} obj {o}"))
-    out = {k: np.concatenate([a[k] for a in per_obj]) for k in ("rgb", "depth", "mask")}
+            per_obj.append(render_views(renderer, Rs, ds, patch, f"render {desc} obj {o}",
+                                        None if lights is None else lights[o]))
+    out = {k: np.concatenate([a[k] for a in per_obj]) for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
     out["obj"] = np.concatenate([np.full(len(Rs), o, np.int64) for o, Rs in enumerate(rotations)])
-    out["q"] = np.concatenate([matrix_to_quaternion(Rs).astype(np.float32) for Rs in rotations])
     return out
 
 
@@ -210,6 +278,7 @@ def build_sets(
     cache_dir: str,
     names: Sequence[str] = ("db", "train", "val", "test"),
     workers: int = 1,
+    lighting: LightSpec | None = None,
 ) -> tuple[dict[str, SampleSet], dict[str, bool]]:
     """Prepares (or loads from the cache) the db, train, val and test sets.
 
@@ -220,6 +289,8 @@ def build_sets(
         cache_dir: cache folder.
         names: the sets to prepare (e.g. no rendered ``test`` when real frames are the test).
         workers: render processes (``prepare.workers``); the sets do not depend on it.
+        lighting: sampled lights for the sets it names (:mod:`tripose.render.lighting`); the
+            others, and every set without it, have the renderer's fixed light.
 
     Returns:
         ({name: set}, {name: served from cache}).
@@ -259,10 +330,18 @@ def build_sets(
     try:
         for name, (extra, poses, bg_seed) in ((k, plans[k]) for k in names):
             spec = {**base, "set": name, "views": {**asdict(views), **extra}}
+            lit = lighting is not None and name in lighting.sets
+            if lit:
+                spec["lighting"] = lighting.key()
 
-            def build(poses=poses, bg_seed=bg_seed, name=name):
+            def build(poses=poses, bg_seed=bg_seed, name=name, lit=lit):
                 Rs, ds = poses()
-                a = render_patches(get_renderer() if workers <= 1 else None, meshes, Rs, ds, patch, name, workers)
+                lights = None
+                if lit:  # one generator per set, drawn in view order: any worker count, same lights
+                    rng = np.random.default_rng([lighting.seed, LIT_SETS.index(name)])
+                    lights = [sample_lights(R, lighting, rng) for R in Rs]
+                a = render_patches(get_renderer() if workers <= 1 else None, meshes, Rs, ds, patch, name, workers,
+                                   lights)
                 return fill_backgrounds(a, bg_seed) if bg_seed is not None else a
 
             arrays, hits[name] = load_or_build(cache_dir, name, spec, build)
@@ -274,7 +353,7 @@ def build_sets(
 
 
 #: Bump when the way real crops are cut changes.
-REAL_VERSION = 1
+REAL_VERSION = 2  # 2: centre and focal of each crop
 
 
 def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.ndarray], bool]:
@@ -285,7 +364,10 @@ def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.
     """
     spec = {"objects": objects.key(), "patch": {"size": patch.size, "cube": patch.cube},
             "filters": {"min_visib": getattr(objects, "min_visib", 0.0)}, "set": "real", "real_version": REAL_VERSION}
-    return load_or_build(cache_dir, "real", spec, lambda: objects.real_samples(patch.cube, patch.size))
+    if patch.crop != "centre":  # centre crops keep their cache keys
+        spec["crop"] = {"mode": patch.crop, "box_scale": patch.box_scale}
+    return load_or_build(cache_dir, "real", spec,
+                         lambda: objects.real_samples(patch.cube, patch.size, patch.crop, patch.box_scale))
 
 
 def split_real(

@@ -28,12 +28,12 @@ def _init(meshes: Sequence[trimesh.Trimesh], side: int) -> None:
     _worker.update(meshes=meshes, renderer=Renderer(side, side), current=None)
 
 
-def _run(task: tuple[int, np.ndarray, np.ndarray, Callable]) -> dict[str, np.ndarray]:
-    o, Rs, ds, render_views = task
+def _run(task: tuple[int, np.ndarray, np.ndarray, Callable, np.ndarray | None]) -> dict[str, np.ndarray]:
+    o, Rs, ds, render_views, lights = task
     if _worker["current"] != o:
         _worker["renderer"].set_mesh(_worker["meshes"][o])
         _worker["current"] = o
-    return render_views(_worker["renderer"], Rs, ds)
+    return render_views(_worker["renderer"], Rs, ds, lights=lights)
 
 
 def render_in_workers(
@@ -44,6 +44,7 @@ def render_in_workers(
     render_views: Callable[[object, np.ndarray, np.ndarray], dict[str, np.ndarray]],
     workers: int,
     desc: str = "render",
+    lights: Sequence[np.ndarray] | None = None,
 ) -> list[list[dict[str, np.ndarray]]]:
     """Renders every object's views in ``workers`` spawned processes.
 
@@ -51,9 +52,10 @@ def render_in_workers(
         meshes: the objects.
         rotations, distances: per object, (N_o, 3, 3) rotations and (N_o,) distances.
         side: renderer side in pixels.
-        render_views: ``(renderer, Rs, ds) -> arrays``, a module-level function (it is pickled),
-            run in the workers with the object's mesh set.
+        render_views: ``(renderer, Rs, ds, lights=...) -> arrays``, a module-level function (it
+            is pickled), run in the workers with the object's mesh set.
         workers: processes (>= 2; one process needs no pool).
+        lights: per object, optional (N_o, 7) sampled lights, chunked like the views.
 
     Returns:
         Per object, its chunks' arrays in view order.
@@ -61,7 +63,7 @@ def render_in_workers(
     if workers < 2:
         raise ValueError(f"render_in_workers needs >= 2 workers, got {workers}")
     tasks = [
-        (o, Rs[i: i + CHUNK], ds[i: i + CHUNK], render_views)
+        (o, Rs[i: i + CHUNK], ds[i: i + CHUNK], render_views, None if lights is None else lights[o][i: i + CHUNK])
         for o, (Rs, ds) in enumerate(zip(rotations, distances)) for i in range(0, len(Rs), CHUNK)
     ]
     out: list[list] = [[] for _ in meshes]

@@ -10,7 +10,6 @@ import atexit
 import ctypes.util
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -36,6 +35,7 @@ if not hasattr(np, "infty"):  # pyrender 0.1.45 still uses the alias numpy 2 rem
     np.infty = np.inf  # type: ignore[attr-defined]
 import pyrender  # noqa: E402  (must follow the platform choice)
 
+from tripose.data.view import View
 from tripose.render.settings import AMBIENT, LIGHT, MSAA_SAMPLES
 
 # OpenCV camera (x right, y down, z forward) -> OpenGL camera (x right, y up, z backward).
@@ -61,27 +61,6 @@ def _install_msaa_samples() -> None:
 
 
 _install_msaa_samples()
-
-
-@dataclass
-class View:
-    """One rendered (or captured) view, OpenCV convention.
-
-    Attributes:
-        rgb: (H, W, 3) uint8 colour.
-        depth: (H, W) float32 depth in metres, 0 where nothing was hit.
-        mask: (H, W) bool, the object's pixels.
-        K: (3, 3) intrinsics.
-        R: (3, 3) object-to-camera rotation.
-        t: (3,) object-to-camera translation in metres.
-    """
-
-    rgb: np.ndarray
-    depth: np.ndarray
-    mask: np.ndarray
-    K: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
 
 
 _OFFSCREEN: pyrender.OffscreenRenderer | None = None
@@ -136,8 +115,11 @@ class Renderer:
         self._cam_node = self._scene.add(self._cam)
         self._light = pyrender.DirectionalLight(color=np.ones(3), intensity=light)
         self._light_node = self._scene.add(self._light)
+        self._default_light, self._default_ambient = float(light), np.full(3, float(ambient))
+        self._materials: list[tuple[float, float]] = []
         self._mesh_node = None
         self._mesh_key: int | None = None
+        self.mesh_vertices = np.zeros((0, 3))
 
     def close(self) -> None:
         """Detaches from the shared GL context (freed at interpreter exit)."""
@@ -157,9 +139,42 @@ class Renderer:
             self._scene.remove_node(self._mesh_node)
         self._mesh_node = self._scene.add(pyrender.Mesh.from_trimesh(mesh, smooth=smooth))
         self._mesh_key = id(mesh)
+        # The mesh's own material factors, restored whenever the fixed light renders.
+        self._materials = [(p.material.metallicFactor, p.material.roughnessFactor) if p.material is not None else (0, 0)
+                           for p in self._mesh_node.mesh.primitives]
+        # Box crops frame the silhouette, whose box is the box of the projected vertices.
+        self.mesh_vertices = np.asarray(mesh.vertices, np.float64)
 
-    def render(self, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> View:
+    def _set_light(self, camera_pose: np.ndarray, R: np.ndarray, light: np.ndarray | None) -> None:
+        """The fixed camera lamp (``light`` None) or a sampled light row
+        (:data:`tripose.render.lighting.LIGHT_COLUMNS`, direction in the OpenCV camera frame)."""
+        if light is None:
+            self._scene.set_pose(self._light_node, camera_pose)
+            self._light.intensity, self._scene.ambient_light = self._default_light, self._default_ambient
+            factors = self._materials
+        else:
+            d = R.T @ np.asarray(light[:3], np.float64)  # towards the lamp, object frame
+            d /= np.linalg.norm(d)
+            # A directional light shines along its node's -z: its z axis points at the lamp.
+            a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            x = np.cross(a, d)
+            x /= np.linalg.norm(x)
+            pose = np.eye(4)
+            pose[:3, :3] = np.stack([x, np.cross(d, x), d], 1)
+            self._scene.set_pose(self._light_node, pose)
+            self._light.intensity = float(light[3])
+            self._scene.ambient_light = np.full(3, float(light[4]))
+            factors = [(float(light[5]), float(light[6]))] * len(self._materials)
+        for prim, (metallic, roughness) in zip(self._mesh_node.mesh.primitives, factors):
+            if prim.material is not None:  # pyrender reads the factors at every draw
+                prim.material.metallicFactor, prim.material.roughnessFactor = metallic, roughness
+
+    def render(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, light: np.ndarray | None = None) -> View:
         """Renders the current mesh at object-to-camera pose (R, t) with intrinsics K.
+
+        Args:
+            light: a sampled light (a row of :func:`tripose.render.lighting.sample_lights`), or
+                None for the fixed lamp on the camera with the default ambient level and materials.
 
         Returns:
             A :class:`View` with (H, W) images at this renderer's size, black background.
@@ -172,7 +187,7 @@ class Renderer:
         pose[:3, :3] = R.T @ _CV_TO_GL
         pose[:3, 3] = -R.T @ t
         self._scene.set_pose(self._cam_node, pose)
-        self._scene.set_pose(self._light_node, pose)
+        self._set_light(pose, np.asarray(R, np.float64), light)
         if self._r is None:
             raise RuntimeError("Renderer.render called after close")
         # Another Renderer may have resized the shared context since.
