@@ -6,20 +6,23 @@ import pytest
 
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
 from tripose.data.toy import ToyObjects
+from tripose.render.lighting import LightSpec
 from tripose.render.pool import render_in_workers
 
 
-def test_two_workers_render_the_same_sets_as_one_process(tmp_path):
+@pytest.mark.parametrize("crop, lit", [("centre", False), ("box", True)])
+def test_two_workers_render_the_same_sets_as_one_process(tmp_path, crop, lit):
     objects = ToyObjects(2, seed=0)
     args = dict(meshes=objects.meshes(), objects_key=objects.key(), views=ViewSpec(db_level=1, train_level=1),
-                patch=PatchSpec(size=32), val=EvalSpec(per_object=30, seed=5), test=EvalSpec(per_object=4, seed=6),
-                names=("db", "val"))
+                patch=PatchSpec(size=32, crop=crop), val=EvalSpec(per_object=30, seed=5),
+                test=EvalSpec(per_object=4, seed=6), names=("db", "val"),
+                lighting=LightSpec(sets=("db",)) if lit else None)
     one, _ = build_sets(**args, cache_dir=str(tmp_path / "one"), workers=1)
     two, hits = build_sets(**args, cache_dir=str(tmp_path / "two"), workers=2)
     assert not any(hits.values())
     assert len(one["db"]) == 2 * 25 * 7 > 2 * 48  # several chunks per object, so order matters
     for name in ("db", "val"):
-        for field in ("rgb", "depth", "mask", "obj", "q"):
+        for field in ("rgb", "depth", "mask", "obj", "q", "centre", "focal"):
             a, b = getattr(one[name], field).numpy(), getattr(two[name], field).numpy()
             assert np.array_equal(a, b), (name, field)  # byte for byte
     # Same sets, same cache key: a run with another worker count reuses the cache.
