@@ -13,6 +13,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from tripose.augment.inplane import InplaneJitter
+from tripose.augment.occlusion import Occlusion
 from tripose.config import ConfigError, validate
 from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
@@ -53,7 +54,14 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         render_workers=cfg.get("render_workers", 1),
         input_dtype=input_dtype(cfg.trainer.get("precision")),
         lighting=light_spec(cfg),
+        occlusion=occlusion(cfg),
     )
+
+
+def occlusion(cfg: DictConfig) -> Occlusion | None:
+    """``augment.occlusion`` when its ``p`` is above 0, else None."""
+    occ = cfg.augment.get("occlusion")
+    return instantiate(occ) if occ is not None and occ.get("p", 0) > 0 else None
 
 
 def light_spec(cfg: DictConfig) -> LightSpec | None:

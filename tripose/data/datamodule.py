@@ -13,6 +13,7 @@ from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from tripose.augment.background import BackgroundNoise
 from tripose.augment.inplane import InplaneJitter, rotate_patches
+from tripose.augment.occlusion import Occlusion
 from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
@@ -45,11 +46,12 @@ class TripletBatches(IterableDataset):
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
         p_real_background: float = 0.0, base_seeds: dict[str, int] | None = None,
         position: Callable[[], tuple[int, int]] | None = None, input_dtype: torch.dtype = torch.float32,
+        occlusion: Occlusion | None = None,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
         self.input_dtype = input_dtype
         gens = {"sampler": sampler.generator, "background": getattr(background, "generator", None),
-                "color": getattr(color, "generator", None)}
+                "color": getattr(color, "generator", None), "occlusion": getattr(occlusion, "generator", None)}
         base_seeds = base_seeds or {}
         self._streams = [(g, base_seeds.get(k, g.initial_seed())) for k, g in gens.items() if g is not None]
         self.position, self._epochs_run = position, 0
@@ -59,6 +61,14 @@ class TripletBatches(IterableDataset):
             raise ValueError(f"data.p_real_background must be in [0, 1], got {p_real_background}")
         self.p_real_background = p_real_background
         self._real_idx = train.real.nonzero().squeeze(1)
+        self.occlusion = occlusion
+        if occlusion is not None:
+            # The occluders' silhouettes: up to 4096 rendered training views (a fixed, seeded pick),
+            # painted with their own colours or the real crops' clutter.
+            rendered = (~train.real).nonzero().squeeze(1)
+            pick = rendered[torch.randperm(len(rendered), generator=torch.Generator().manual_seed(0))[:4096]]
+            self._occluders = (train.rgb[pick].contiguous(), train.depth[pick], train.mask[pick])
+            self._clutter = train.rgb[self._real_idx].contiguous() if len(self._real_idx) else None
         # The training colour, channels-last in memory (same tensor values, converted in place
         # rather than copied): anchors are then gathered pixel-interleaved, the layout the
         # in-plane roll's OpenCV warps take, saving a transposition per batch.
@@ -110,6 +120,8 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         if self.p_real_background > 0 and len(self._real_idx):
             rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
+        if self.occlusion is not None:  # in front of object and background alike; photos have their own
+            rgb_a, depth_a, mask_a, _ = self.occlusion(rgb_a, depth_a, mask_a, ~tr.real[a], *self._occluders, self._clutter)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
         # One output buffer in the network's input dtype (bfloat16 under the CPU trainer's
@@ -220,6 +232,7 @@ class TriposeDataModule(L.LightningDataModule):
         input_dtype: dtype of the training batches' ``x``: bfloat16 under a bf16 trainer
             (``tripose.train`` sets it from ``trainer.precision``), else float32.
         lighting: sampled lights of the rendered sets (config group ``lighting``), or None.
+        occlusion: occluders pasted over rendered anchors (``augment.occlusion``), or None.
     """
 
     def __init__(
@@ -247,9 +260,10 @@ class TriposeDataModule(L.LightningDataModule):
         render_workers: int = 1,
         input_dtype: torch.dtype = torch.float32,
         lighting: LightSpec | None = None,
+        occlusion: Occlusion | None = None,
     ) -> None:
         super().__init__()
-        self.lighting = lighting
+        self.lighting, self.occlusion = lighting, occlusion
         self.input_dtype = input_dtype
         if render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {render_workers}")
@@ -273,7 +287,7 @@ class TriposeDataModule(L.LightningDataModule):
         self._sampler: TripletSampler | None = None
         # Base seeds of the batch streams, read before any draw (they are reseeded per epoch).
         self._base_seeds = {"sampler": seed}
-        for key, aug in (("background", background), ("color", color)):
+        for key, aug in (("background", background), ("color", color), ("occlusion", occlusion)):
             if getattr(aug, "generator", None) is not None:
                 self._base_seeds[key] = aug.generator.initial_seed()
 
@@ -345,7 +359,7 @@ class TriposeDataModule(L.LightningDataModule):
             self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
             self.batch_size, self.steps_per_epoch, self.inplane, self.color, self.p_real_background,
             base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
-            input_dtype=self.input_dtype,
+            input_dtype=self.input_dtype, occlusion=self.occlusion,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 
