@@ -1,0 +1,67 @@
+"""tripose.diagnose on a real trained run of the generated BOP fixture, and its bad inputs."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.test_evaluate import train_cli
+
+from .bop_fixture import write_bop
+
+TINY_BOP = ["data=linemod", "data.min_visib=0.5", "data.real_train_fraction=0", "views.db_level=0", "views.train_level=1",
+            "views.inplane=false", "patch.size=32", "data.val_per_object=3", "data.batch_size=16",
+            "data.steps_per_epoch=3", "trainer.max_epochs=1", "trainer.enable_progress_bar=false"]
+
+
+@pytest.fixture(scope="module")
+def colour_run(tmp_path_factory):
+    base = tmp_path_factory.mktemp("diagnose")
+    root = base / "bop"
+    write_bop(root, num_objects=2, frames=6, depth_frames=0)  # colour-only frames, as LM-O's
+    run = train_cli(base / "run", base / "cache", [*TINY_BOP, f"data.root={root}", "patch.channels=[rgb]"])
+    return run, root, base / "cache"
+
+
+def _diagnose(args: list[str]) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tripose.diagnose", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+
+
+def test_diagnose_writes_the_ladder(colour_run, tmp_path):
+    run, root, cache = colour_run
+    out = _diagnose([f"run_dir={run}", f"out={tmp_path / 'd'}", f"paths.cache_dir={cache}"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    result = json.loads((tmp_path / "d" / "ladder.json").read_text())
+    rows = {r["input"]: r for r in result["rows"]}
+    assert [r["input"] for r in result["rows"]] == ["grid oracle", "renders on black", "renders on real surroundings",
+                                    "... at photo brightness", "real crops"]
+    assert result["n"] == 6 and "data.crop=box" in result["protocol"]
+    oracle = rows["grid oracle"]
+    assert oracle["classification"] == 1.0  # the oracle is told the object
+    # The fixture's frames are renders on black, so the real crops are the renders on black but for
+    # the frame's own camera; the two rungs see the same patches up to resampling.
+    black, real = rows["renders on black"], rows["real crops"]
+    assert abs(black["classification"] - real["classification"]) <= 1 / 6 + 1e-9
+    # On black backgrounds the photo/render ratio is about one.
+    assert all(0.8 < r < 1.25 for r in result["ratio"]), result["ratio"]
+    md = (tmp_path / "d" / "ladder.md").read_text()
+    assert "| grid oracle |" in md and "| real crops |" in md
+    assert (tmp_path / "d" / "worst_real_crops.png").stat().st_size > 1000
+
+
+def test_diagnose_bad_inputs_say_what_is_wrong(colour_run, tmp_path):
+    run, root, cache = colour_run
+    out = _diagnose([f"run_dir={run}", "patch.channels=[rgb,depth]", f"paths.cache_dir={cache}", f"out={tmp_path}"])
+    assert out.returncode != 0
+    last = out.stderr.strip().splitlines()[-1]  # (progress bars above it go to stderr too)
+    assert "Traceback" not in out.stderr and last.startswith("tripose.diagnose: patch.channels=['rgb', 'depth'] need depth")
+    out = _diagnose([f"run_dir={run}", "data=toy", f"paths.cache_dir={cache}", f"out={tmp_path}"])
+    assert out.returncode != 0 and "needs real test crops" in out.stderr
+    out = _diagnose(["--help"])
+    assert out.returncode == 0 and "run_dir=<run>" in out.stdout
+    out = _diagnose([])
+    assert out.returncode != 0 and "run_dir=<trained run directory> is required" in out.stderr

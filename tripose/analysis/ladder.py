@@ -1,0 +1,171 @@
+"""Where a trained run loses pose on real photos: the ladder from the template grid to the photos.
+
+Each rung changes one thing on the way from the ideal to the real test crops, on the same
+instances and poses:
+
+1. ``grid oracle``: the template nearest the GT pose (same object): the grid's own limit.
+2. ``renders on black``: each test pose rendered as a template is (same crop), matched.
+3. ``renders on real surroundings``: those renders pasted over the real crops' pixels, so the
+   object is the rendered one and everything around it is the photo's.
+4. ``... at photo brightness``: the same, with the render's colour scaled per channel by the
+   measured photo/render ratio over the object's pixels.
+5. ``real crops``: the photos themselves.
+
+The drop between two rungs is what that difference costs the network; the grid oracle bounds
+what 1-NN can reach at all.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from matplotlib.figure import Figure
+
+from tripose.data.patches import InputFormat
+from tripose.data.sets import SampleSet
+from tripose.data.triplets import nearest_templates
+from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
+from tripose.metrics.pose import retrieval_metrics, symmetric_angle_error
+from tripose.retrieval.embed import embed
+from tripose.retrieval.index import Index
+from tripose.retrieval.match import match
+
+#: The rungs, in order.
+RUNGS = ("grid oracle", "renders on black", "renders on real surroundings", "... at photo brightness", "real crops")
+#: The columns of the ladder's table.
+COLUMNS = ("classification", "acc_10", "acc_20", "acc_40", "acc_20_all", "mean_angle_err")
+
+
+@dataclass
+class Ladder:
+    """The ladder of one run on one test set.
+
+    Attributes:
+        rows: per rung (:data:`RUNGS`), its figures (:data:`COLUMNS`, plus ``acc_20_sym`` with
+            symmetries) over the same instances.
+        ratio: (3,) the photo/render colour ratio (R, G, B) over the objects' pixels.
+        real_error: (N,) rotation error of each real crop's match, degrees (180 where the object is wrong).
+        real_match: (N,) the matched template of each real crop; grid_nearest: (N,) the template
+            nearest its GT pose.
+        n: test instances.
+    """
+
+    rows: dict[str, dict[str, float]]
+    ratio: np.ndarray
+    real_error: torch.Tensor
+    real_match: torch.Tensor
+    grid_nearest: torch.Tensor
+    n: int
+
+    def table(self) -> str:
+        """A markdown table, one row per rung."""
+        cols = list(COLUMNS) + (["acc_20_sym"] if any("acc_20_sym" in r for r in self.rows.values()) else [])
+        lines = ["| input | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for rung, r in self.rows.items():
+            vals = [f"{r[c]:.1f}" if c == "mean_angle_err" else f"{r[c]:.3f}" for c in cols]
+            lines.append(f"| {rung} | " + " | ".join(vals) + " |")
+        return "\n".join(lines)
+
+
+def _figures(pred_obj, pred_q, gt_obj, gt_q, names, symmetries) -> dict[str, float]:
+    m = retrieval_metrics(pred_obj, pred_q, gt_obj, gt_q, names, "x", symmetries=symmetries)
+    out = {c: m[f"x/{c}"] for c in COLUMNS}
+    if "x/acc_20_sym" in m:
+        out["acc_20_sym"] = m["x/acc_20_sym"]
+    return out
+
+
+def _inputs(fmt: InputFormat, rgb: torch.Tensor, depth: torch.Tensor, chunk: int = 512) -> list[torch.Tensor]:
+    """Network inputs of (N, 3, S, S) float colour and (N, 1, S, S) depth, by chunks."""
+    return [fmt(rgb[i: i + chunk], depth[i: i + chunk]) for i in range(0, len(rgb), chunk)]
+
+
+def ladder(
+    net: torch.nn.Module, fmt: InputFormat, db: SampleSet, test: SampleSet,
+    render_test_poses: Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]],
+    names: Sequence[str], symmetries: Sequence[torch.Tensor] | None = None, bf16: bool = False,
+    backend: str = "auto", kind: str = "flat",
+) -> Ladder:
+    """Measures the ladder.
+
+    Args:
+        net: the run's network; fmt: its input format.
+        db: the templates; test: the real test crops (their ``centre`` gives each one's distance).
+        render_test_poses: ``(obj (N,), q (N, 4), distances (N,)) -> arrays`` of renders cut as
+            the templates are (:func:`tripose.data.sets.render_views` per object): ``rgb``,
+            ``depth``, ``mask`` and their own stored ``q``, in the order given.
+        names, symmetries: the objects' names and symmetry quaternions (for ``acc_20_sym``).
+        bf16, backend, kind: as the run evaluates.
+    """
+    f_db = embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16)
+    index = Index(f_db, backend, kind)
+
+    def run(rgb: torch.Tensor, depth: torch.Tensor):
+        return match(index, db.obj, db.q, embed(net, _inputs(fmt, rgb, depth), bf16), 1)
+
+    rows: dict[str, dict[str, float]] = {}
+    nearest = nearest_templates(test.obj, test.q, db.obj, db.q, k=1)[:, 0]
+    rows[RUNGS[0]] = _figures(test.obj, db.q[nearest], test.obj, test.q, names, symmetries)
+
+    dist = test.centre.norm(dim=1).double().numpy() if test.centre is not None else np.full(len(test), 1.0)
+    r = render_test_poses(test.obj, test.q, dist)
+    r_rgb = torch.from_numpy(r["rgb"]).float() / 255
+    r_depth = torch.from_numpy(r["depth"]).float()
+    r_mask = torch.from_numpy(r["mask"])
+    r_q = torch.from_numpy(r["q"]).float()
+    m = run(r_rgb, r_depth)
+    rows[RUNGS[1]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
+
+    real_rgb, real_depth = test.rgb.float() / 255, test.depth.float()
+    on_real = torch.where(r_mask, r_rgb, real_rgb)
+    m = run(on_real, torch.where(r_mask, r_depth, real_depth))
+    rows[RUNGS[2]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
+
+    obj_px = r_mask.expand_as(r_rgb)
+    ratio = np.array([float(real_rgb[:, c][obj_px[:, c]].sum() / r_rgb[:, c][obj_px[:, c]].sum().clamp(min=1e-6))
+                      for c in range(3)])
+    dim = (r_rgb * torch.tensor(ratio, dtype=torch.float32).view(1, 3, 1, 1)).clamp(0, 1)
+    m = run(torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth))
+    rows[RUNGS[3]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
+
+    m = run(real_rgb, real_depth)
+    rows[RUNGS[4]] = _figures(m.obj, m.q, test.obj, test.q, names, symmetries)
+    err = torch.rad2deg(quaternion_angle(m.q.double(), test.q.double()))
+    if symmetries is not None:
+        err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))
+    err = torch.where(m.obj == test.obj, err, torch.full_like(err, 180.0))
+    return Ladder(rows, ratio, err, m.neighbours[:, 0], nearest, len(test))
+
+
+def worst_crops_figure(lad: Ladder, test: SampleSet, db: SampleSet, names: Sequence[str], n: int = 32) -> Figure:
+    """The ``n`` worst real crops (wrong object first, then the largest rotation error), each
+    beside its matched template and the template nearest its GT pose."""
+    order = torch.argsort(lad.real_error, descending=True, stable=True)[:n]
+    cols, groups = 4, 3
+    rows = (len(order) + cols - 1) // cols
+    fig = Figure(figsize=(cols * groups * 1.1, rows * 1.35), dpi=100)
+
+    def show(ax, img: torch.Tensor, title: str) -> None:
+        ax.imshow(img.permute(1, 2, 0).numpy())
+        ax.set_title(title, fontsize=6)
+        ax.set_xticks([])
+        ax.set_yticks([])
+
+    for k, i in enumerate(order.tolist()):
+        r, c = divmod(k, cols)
+        j, g = int(lad.real_match[i]), int(lad.grid_nearest[i])
+        err = float(lad.real_error[i])
+        base = r * cols * groups + c * groups + 1
+        show(fig.add_subplot(rows, cols * groups, base), test.rgb[i],
+             f"real {names[int(test.obj[i])]}" + (" (wrong obj)" if err >= 180 else f" {err:.0f}°"))
+        show(fig.add_subplot(rows, cols * groups, base + 1), db.rgb[j], f"match {names[int(db.obj[j])]}")
+        show(fig.add_subplot(rows, cols * groups, base + 2), db.rgb[g], "GT-nearest")
+    fig.tight_layout(pad=0.3)
+    return fig
+
+
+def rotations_of(q: torch.Tensor) -> np.ndarray:
+    """(N, 4) quaternions -> (N, 3, 3) rotation matrices (float64)."""
+    return quaternion_to_matrix(q.double().numpy())

@@ -1,0 +1,127 @@
+"""Diagnosis entry point: where a trained run loses pose on real photos.
+
+``python -m tripose.diagnose run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]``
+
+The run's config is composed again with the overrides on top (any BOP root: ``data=linemod
+data.root=<root> data.real_train_fraction=0``), its templates and real test crops prepared
+(cached), and the ladder of :mod:`tripose.analysis.ladder` measured on the test crops: the grid
+oracle, renders of the test poses on black, on the real surroundings, at photo brightness, and
+the real crops. Into ``out`` (default ``<run>/diagnose/<data.name>``) go ``ladder.md``,
+``ladder.json`` and ``worst_real_crops.png`` (the 32 worst real crops beside their matched
+template and the template nearest their GT pose).
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, open_dict
+
+from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
+from tripose.config import ConfigError, validate
+from tripose.data.sets import render_views
+from tripose.io import write_json_atomic, write_text_atomic
+from tripose.plots import save_png
+from tripose.run_dir import RunDirError, compose_run, cpu_bf16, find_checkpoint, load_network, read_overrides
+from tripose.train import build_datamodule
+
+#: Keys of this command (everything else is a config override).
+OWN_KEYS = ("run_dir", "ckpt", "out")
+
+USAGE = """usage: python -m tripose.diagnose run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]
+
+The ladder of a trained run on its real test crops (or another BOP root's):
+grid oracle | renders of the test poses on black | on the real surroundings | at photo brightness | real crops.
+Example: python -m tripose.diagnose run_dir=outputs/real/runs/<time>
+         python -m tripose.diagnose run_dir=<run> data.root=/data/bop/lmo data.real_train_fraction=0"""
+
+
+def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
+    """Splits ``key=value`` arguments into this command's keys and config overrides."""
+    if any(a in ("-h", "--help") for a in argv):
+        print(USAGE)
+        raise SystemExit(0)
+    own, overrides = {}, []
+    for a in argv:
+        if "=" not in a:
+            raise SystemExit(f"tripose.diagnose: arguments are key=value, got {a!r}\n{USAGE}")
+        k, v = a.split("=", 1)
+        if k in OWN_KEYS:
+            own[k] = v
+        else:
+            overrides.append(a)
+    if "run_dir" not in own:
+        raise SystemExit(f"tripose.diagnose: run_dir=<trained run directory> is required\n{USAGE}")
+    return own, overrides
+
+
+def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
+    """Measures the ladder and writes ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png``."""
+    validate(cfg)
+    t0 = time.perf_counter()
+    dm = build_datamodule(cfg)
+    if not hasattr(dm.objects, "real_samples"):
+        raise ValueError(f"tripose.diagnose needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
+    dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
+    net = load_network(cfg, ckpt)
+    db, test = dm.sets["db"], dm.sets["test"]
+    meshes = dm.objects.meshes()
+    patch = dm.patch
+
+    def render_test_poses(obj: torch.Tensor, q: torch.Tensor, dist: np.ndarray) -> dict[str, np.ndarray]:
+        from tripose.render.renderer import Renderer
+
+        Rs = rotations_of(q)
+        out: dict[str, np.ndarray] = {}
+        side = patch.size * patch.render_scale
+        with Renderer(side, side) as r:
+            for o in obj.unique().tolist():
+                sel = (obj == o).nonzero().squeeze(1).numpy()
+                r.set_mesh(meshes[o])
+                a = render_views(r, Rs[sel], dist[sel], patch, f"render test poses obj {o}")
+                for k, v in a.items():
+                    out.setdefault(k, np.zeros((len(obj), *v.shape[1:]), v.dtype))[sel] = v
+        return out
+
+    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg),
+                 cfg.retrieval.backend, cfg.retrieval.kind)
+    protocol = (f"data.crop={patch.crop}, {lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
+                f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}")
+    md = (f"# Ladder of {ckpt.parent.parent}\n\n{protocol}\n\n{lad.table()}\n\n"
+          f"Photo/render colour ratio over the objects' pixels: R {lad.ratio[0]:.2f}, G {lad.ratio[1]:.2f}, "
+          f"B {lad.ratio[2]:.2f}.\n")
+    result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(), "rows": [{"input": k, **v} for k, v in lad.rows.items()],
+              "time_s": time.perf_counter() - t0}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out_dir / "ladder.md", md)
+    write_json_atomic(out_dir / "ladder.json", result)
+    save_png(worst_crops_figure(lad, test, db, dm.names), out_dir / "worst_real_crops.png")
+    print(md)
+    print(f"diagnosis in {out_dir}")
+    return result
+
+
+def main(argv: list[str] | None = None) -> dict:
+    own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
+    run_dir = Path(own["run_dir"])
+    ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
+    cfg = compose_run(run_dir, overrides)
+    out_dir = Path(own.get("out") or run_dir / "diagnose" / str(cfg.data.name))
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(out_dir)
+    return diagnose(cfg, ckpt, out_dir)
+
+
+if __name__ == "__main__":
+    from tripose.overrides import check_overrides
+
+    try:
+        own, overrides = parse_args(sys.argv[1:])
+        if overrides:
+            check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
+        main()
+    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line
+        raise SystemExit(f"tripose.diagnose: {e}") from None
