@@ -15,8 +15,8 @@ import torch
 from bench.timing import median_time
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import extract
-from tripose.geometry.camera import LINEMOD_K, ray_to_axis_rotation
 from tripose.data.view import View
+from tripose.geometry.camera import LINEMOD_K, ray_to_axis_rotation
 
 
 def main(repeats: int = 20) -> dict:

@@ -14,7 +14,7 @@ from tripose.data.realcrop import RealCrops
 from tripose.data.sets import PatchSpec, render_patches
 from tripose.data.toy import ToyObjects
 from tripose.geometry.camera import LINEMOD_K
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle_np, quaternion_to_matrix
+from tripose.geometry.quaternion import quaternion_angle_np, quaternion_to_matrix
 
 from .bop_fixture import write_bop
 from .conftest import compose

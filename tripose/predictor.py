@@ -25,9 +25,9 @@ from torch import nn
 from tripose.data.crop import CROPS, box_window, cut_box
 from tripose.data.patches import InputFormat, extract
 from tripose.data.sets import SampleSet
+from tripose.data.view import View
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
-from tripose.data.view import View
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match

@@ -30,8 +30,8 @@ from tqdm.auto import tqdm
 from tripose.data.crop import mask_box
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
-from tripose.render.mesh import load_mesh
 from tripose.data.view import View
+from tripose.render.mesh import load_mesh
 
 DEPTH_UNIT = 1e-4  # BigBIRD depth: value / 10000 = metres
 _MESHES = ("textured_meshes/optimized_poisson_texture_mapped_mesh.obj", "textured_meshes/*.obj", "meshes/poisson.ply")

@@ -25,8 +25,8 @@ from tqdm.auto import tqdm
 
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
-from tripose.render.mesh import load_mesh
 from tripose.data.view import View
+from tripose.render.mesh import load_mesh
 
 MM = 0.001
 

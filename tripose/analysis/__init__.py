@@ -1,0 +1,1 @@
+"""Diagnostics of trained runs: where accuracy is lost (the real-photo ladder)."""
