@@ -21,8 +21,12 @@ def test_every_group_option_composes(group, option):
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_every_experiment_composes_and_instantiates(name, tmp_path):
+    from pathlib import Path
+
     cfg = compose([f"+experiment={name}"], output_dir=tmp_path)
     validate(cfg)
+    if cfg.data.get("root") and not Path(cfg.data.root).is_dir():
+        pytest.skip(f"{name} reads {cfg.data.root}, absent here")
     net = instantiate(cfg.model)
     loss = instantiate(cfg.loss)
     assert net.in_channels == 4 if list(cfg.patch.channels) == ["rgb", "depth"] else True
