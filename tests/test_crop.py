@@ -179,3 +179,24 @@ def test_unknown_crop_is_refused_with_the_choices():
         validate(compose(["patch.box_scale=0.8"]))
     with pytest.raises(ValueError, match="data.crop must be one of"):
         PatchSpec(crop="tight")
+
+
+def test_a_run_keeps_its_crop_mode_on_other_data(tmp_path):
+    """compose_run pins data.crop to the run's own (centre for runs from before the key), even
+    when another data group replaces the saved data subtree; an explicit data.crop wins."""
+    from omegaconf import OmegaConf
+
+    from tripose.run_dir import compose_run
+
+    old = compose(["patch.channels=[rgb]"], output_dir=tmp_path)
+    OmegaConf.set_struct(old, False)
+    del old.data["crop"]  # a run trained before data.crop existed
+    (tmp_path / ".hydra").mkdir()
+    OmegaConf.save(old, tmp_path / ".hydra" / "config.yaml")
+    (tmp_path / ".hydra" / "overrides.yaml").write_text("- patch.channels=[rgb]\n")
+    assert compose_run(tmp_path).data.crop == "centre"
+    assert compose_run(tmp_path, ["data=meshes", "data.root=/nowhere"]).data.crop == "centre"
+    assert compose_run(tmp_path, ["data.crop=box"]).data.crop == "box"
+    new = compose(["patch.channels=[rgb]", "data.crop=box"], output_dir=tmp_path)
+    OmegaConf.save(new, tmp_path / ".hydra" / "config.yaml")
+    assert compose_run(tmp_path, ["data=meshes", "data.root=/nowhere"]).data.crop == "box"

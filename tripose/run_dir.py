@@ -81,7 +81,8 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
     may have changed since the run was trained: the network must see patches as it did then),
     except for the keys that ``overrides`` set (a group choice such as ``data=linemod`` replaces
     the saved ``data`` subtree) and this machine's ``paths``/logging keys. Keys that did not
-    exist when the run was made get today's defaults.
+    exist when the run was made get today's defaults, but for ``data.crop``: the run's own (its
+    network learnt those patches), ``centre`` for runs from before the key.
 
     Args:
         run_dir: the trained run.
@@ -101,8 +102,13 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
     saved_path = run_dir / ".hydra" / "config.yaml"
     if saved_path.is_file():
         saved = OmegaConf.load(saved_path)
+        # How the run cut its patches belongs to the network, like its patch settings, even when
+        # other data replaces the saved data subtree; runs from before data.crop cut centre crops.
+        crop = saved.data.get("crop", "centre") if "data" in saved else None
         _drop(saved, {_key(o) for o in overrides} | set(_LOCAL_KEYS))
         cfg = OmegaConf.merge(cfg, saved)
+        if crop is not None and "data.crop" not in {_key(o) for o in overrides}:
+            cfg.data.crop = crop
     with open_dict(cfg):
         cfg.paths.root_dir = str(ROOT)
         cfg.paths.output_dir = str(output_dir or run_dir)
