@@ -120,15 +120,20 @@ def test_training_logs_the_test_figures_to_tensorboard(trained):
     assert list((run / "tensorboard").rglob("projector_config.pbtxt"))
 
 
-def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path):
-    """A colour+depth run trained on a rendered BOP fixture, exported in the BOP19 CSV format."""
+@pytest.mark.parametrize("channels", ["[rgb,depth]", "[rgb]"])
+def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
+    """A colour+depth run (centre crops) and a colour run (box crops) trained on a rendered BOP
+    fixture, exported in the BOP19 CSV format."""
     from tests.bop_fixture import write_bop
 
     root = tmp_path / "bop"
     root.mkdir()
     gt = write_bop(root, num_objects=2, frames=8)["gt"]
     run = train_cli(tmp_path / "run", tmp_path / "cache", [
-        "data=linemod", f"data.root={root}", "data.min_visib=0.5", *TINY_REAL, "data.real_train_fraction=0.5"])
+        "data=linemod", f"data.root={root}", "data.min_visib=0.5", *TINY_REAL, "data.real_train_fraction=0.5",
+        f"patch.channels={channels}",
+        # Colour alone: 3 steps tell the two objects apart about as often as chance; 40 do.
+        *([] if "depth" in channels else ["data.steps_per_epoch=40"])])
     m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop"])
     csv_path = run / "eval" / "linemod" / "tripose_bop-test.csv"
     lines = csv_path.read_text().splitlines()
@@ -147,7 +152,11 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path):
             continue
         matched += 1
         _, t_true = truth[(int(im), int(obj))]
-        # Depth frames: the surface depth plus the matched template's offset, at the model origin,
-        # in mm. A 3-step model matches loosely, so within the objects' radius (~5 cm), not better.
-        assert np.linalg.norm(t - t_true * 1000) < 50, (t, t_true * 1000)
+        # Depth: the surface depth plus the matched template's offset; colour: the box's scale
+        # against the matched template's, whose box differs with its pose (the GT-nearest
+        # template of level 2 alone is off by up to 6% in depth here). At the model origin, in
+        # mm. A seconds-trained model matches loosely: within the objects' radius (~5 cm) with
+        # depth, 15 cm (~18% of the distance) without.
+        tol = 50 if "depth" in channels else 150
+        assert np.linalg.norm(t - t_true * 1000) < tol, (t, t_true * 1000)
     assert matched >= (len(lines) - 1) / 2
