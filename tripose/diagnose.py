@@ -18,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig
 
 from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
-from tripose.config import ConfigError, validate
+from tripose.config import validate
 from tripose.data.sets import render_views
 from tripose.io import write_json_atomic, write_text_atomic
 from tripose.plots import save_png
-from tripose.run_dir import RunDirError, compose_run, cpu_bf16, find_checkpoint, load_network, read_overrides
+from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 from tripose.train import build_datamodule
 
 #: Keys of this command (everything else is a config override).
@@ -41,21 +41,7 @@ Example: python -m tripose.diagnose run_dir=outputs/real/runs/<time>
 
 def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     """Splits ``key=value`` arguments into this command's keys and config overrides."""
-    if any(a in ("-h", "--help") for a in argv):
-        print(USAGE)
-        raise SystemExit(0)
-    own, overrides = {}, []
-    for a in argv:
-        if "=" not in a:
-            raise SystemExit(f"tripose.diagnose: arguments are key=value, got {a!r}\n{USAGE}")
-        k, v = a.split("=", 1)
-        if k in OWN_KEYS:
-            own[k] = v
-        else:
-            overrides.append(a)
-    if "run_dir" not in own:
-        raise SystemExit(f"tripose.diagnose: run_dir=<trained run directory> is required\n{USAGE}")
-    return own, overrides
+    return parse_run_args(argv, OWN_KEYS, "tripose.diagnose", USAGE)
 
 
 def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
@@ -93,8 +79,8 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
     md = (f"# Ladder of {ckpt.parent.parent}\n\n{protocol}\n\n{lad.table()}\n\n"
           f"Photo/render colour ratio over the objects' pixels: R {lad.ratio[0]:.2f}, G {lad.ratio[1]:.2f}, "
           f"B {lad.ratio[2]:.2f}.\n")
-    result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(), "rows": [{"input": k, **v} for k, v in lad.rows.items()],
-              "time_s": time.perf_counter() - t0}
+    result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(),
+              "rows": [{"input": k, **v} for k, v in lad.rows.items()], "time_s": time.perf_counter() - t0}
     out_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out_dir / "ladder.md", md)
     write_json_atomic(out_dir / "ladder.json", result)
@@ -106,22 +92,9 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
-    run_dir = Path(own["run_dir"])
-    ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
-    cfg = compose_run(run_dir, overrides)
-    out_dir = Path(own.get("out") or run_dir / "diagnose" / str(cfg.data.name))
-    with open_dict(cfg):
-        cfg.paths.output_dir = str(out_dir)
+    ckpt, cfg, out_dir = open_run(own, overrides, "diagnose")
     return diagnose(cfg, ckpt, out_dir)
 
 
 if __name__ == "__main__":
-    from tripose.overrides import check_overrides
-
-    try:
-        own, overrides = parse_args(sys.argv[1:])
-        if overrides:
-            check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
-        main()
-    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line
-        raise SystemExit(f"tripose.diagnose: {e}") from None
+    run_cli(main, "tripose.diagnose", OWN_KEYS, USAGE)

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, open_dict
+from omegaconf import DictConfig
 
-from tripose.config import ConfigError, validate
+from tripose.config import validate
 from tripose.data.datamodule import EvalBatches
 from tripose.io import write_json_atomic, write_text_atomic
 from tripose.metrics.pose import THRESHOLDS_DEG, retrieval_metrics
@@ -31,14 +31,7 @@ from tripose.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
-from tripose.run_dir import (
-    RunDirError,
-    compose_run,
-    cpu_bf16,
-    find_checkpoint,
-    load_network,
-    read_overrides,
-)
+from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
 
@@ -48,18 +41,7 @@ OWN_KEYS = ("run_dir", "ckpt", "out", "export")
 
 def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     """Splits ``key=value`` arguments into this command's keys and config overrides."""
-    own, overrides = {}, []
-    for a in argv:
-        if "=" not in a:
-            raise SystemExit(f"tripose.evaluate: arguments are key=value, got {a!r} (e.g. run_dir=outputs/demo)")
-        k, v = a.split("=", 1)
-        if k in OWN_KEYS:
-            own[k] = v
-        else:
-            overrides.append(a)
-    if "run_dir" not in own:
-        raise SystemExit("tripose.evaluate: run_dir=<trained run directory> is required")
-    return own, overrides
+    return parse_run_args(argv, OWN_KEYS, "tripose.evaluate")
 
 
 def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
@@ -150,24 +132,9 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
-    run_dir = Path(own["run_dir"])
-    ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
-    cfg = compose_run(run_dir, overrides)
-    # The output folder depends on the composed data name; evaluation reads no key derived from it.
-    out_dir = Path(own.get("out") or run_dir / "eval" / str(cfg.data.name))
-    with open_dict(cfg):
-        cfg.paths.output_dir = str(out_dir)
+    ckpt, cfg, out_dir = open_run(own, overrides, "eval")
     return evaluate(cfg, ckpt, out_dir, own.get("export"))
 
 
 if __name__ == "__main__":
-    from tripose.overrides import check_overrides
-
-    try:
-        # A mistyped key gets the nearest one; the run's own overrides make its data group's keys valid.
-        own, overrides = parse_args(sys.argv[1:])
-        if overrides:
-            check_overrides(overrides, base=read_overrides(own["run_dir"]), also=OWN_KEYS)
-        main()
-    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:  # bad input: one clear line, no traceback
-        raise SystemExit(f"tripose.evaluate: {e}") from None
+    run_cli(main, "tripose.evaluate", OWN_KEYS)

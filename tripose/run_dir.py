@@ -9,6 +9,8 @@ never pickled code); the configs are trusted input, since ``_target_`` entries n
 """
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -25,6 +27,60 @@ ROOT = CONF_DIR.parent
 
 class RunDirError(ValueError):
     """A run directory that is missing, incomplete or does not fit the config."""
+
+
+def parse_run_args(argv: list[str], own_keys: Sequence[str], prog: str, usage: str = "") -> tuple[dict[str, str], list[str]]:
+    """Splits the ``key=value`` arguments of a command on a trained run (``tripose.evaluate``,
+    ``tripose.diagnose``) into its own keys and config overrides; ``run_dir`` is required.
+
+    ``-h``/``--help`` prints ``usage`` and exits 0; a bad argument exits with a message naming it.
+    """
+    if usage and any(a in ("-h", "--help") for a in argv):
+        print(usage)
+        raise SystemExit(0)
+    tail = f"\n{usage}" if usage else ""
+    own, overrides = {}, []
+    for a in argv:
+        if "=" not in a:
+            raise SystemExit(f"{prog}: arguments are key=value, got {a!r} (e.g. run_dir=outputs/demo){tail}")
+        k, v = a.split("=", 1)
+        if k in own_keys:
+            own[k] = v
+        else:
+            overrides.append(a)
+    if "run_dir" not in own:
+        raise SystemExit(f"{prog}: run_dir=<trained run directory> is required{tail}")
+    return own, overrides
+
+
+def open_run(own: dict[str, str], overrides: list[str], subdir: str) -> tuple[Path, DictConfig, Path]:
+    """The checkpoint (``ckpt=``, default best), the composed config and the output folder
+    (``out=``, default ``<run>/<subdir>/<data.name>``, also set as ``paths.output_dir``) of a
+    command on a trained run."""
+    run_dir = Path(own["run_dir"])
+    ckpt = find_checkpoint(run_dir, own.get("ckpt", "best"))
+    cfg = compose_run(run_dir, overrides)
+    # The output folder depends on the composed data name; nothing read later derives from it.
+    out_dir = Path(own.get("out") or run_dir / subdir / str(cfg.data.name))
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(out_dir)
+    return ckpt, cfg, out_dir
+
+
+def run_cli(main, prog: str, own_keys: Sequence[str], usage: str = "") -> None:
+    """Runs a run command's ``main()`` as ``python -m``: a mistyped override gets the nearest key
+    (the run's own overrides make its data group's keys valid), and bad input exits with one line
+    naming it, no traceback."""
+    from tripose.config import ConfigError
+    from tripose.overrides import check_overrides
+
+    try:
+        own, overrides = parse_run_args(sys.argv[1:], own_keys, prog, usage)
+        if overrides:
+            check_overrides(overrides, base=read_overrides(own["run_dir"]), also=tuple(own_keys))
+        main()
+    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"{prog}: {e}") from None
 
 
 def read_overrides(run_dir: str | Path) -> list[str]:
