@@ -37,3 +37,4 @@ retrieval:
   kind: flat      # flat (exact) | ivf | hnsw (approximate, for 10^5+ templates)
   k: 1
   refine: false
+  vote: false     # the object the top-k vote for (inverse-distance weights) instead of the top-1's

@@ -77,3 +77,32 @@ def test_refinement_ignores_other_objects_and_far_poses():
     m = match(Index(feats, backend="torch"), db_obj, db_q, torch.tensor([[0.01]]), k=3, refine=True)
     assert m.obj.item() == 0
     assert math.degrees(float(quaternion_angle(m.q[0], db_q[0]))) < 1e-4
+
+
+def test_vote_takes_the_object_the_top_k_favour():
+    """The nearest template shows object 0, the next three object 1: 1-NN answers 0, the vote 1,
+    with the pose and distance of object 1's nearest template; a clear top-1 keeps its object."""
+    db_q = torch.stack([_axis_angle([0, 0, 1], a) for a in (0, 30, 35, 40, 90)]).float()
+    db_obj = torch.tensor([0, 1, 1, 1, 0])
+    feats = torch.tensor([[0.0], [0.11], [0.12], [0.13], [5.0]])
+    idx = Index(feats, backend="torch")
+    query = torch.tensor([[0.05]])
+    one = match(idx, db_obj, db_q, query, k=4)
+    voted = match(idx, db_obj, db_q, query, k=4, vote=True)
+    assert one.obj.item() == 0 and one.best.item() == 0
+    assert voted.obj.item() == 1 and voted.best.item() == 1
+    assert torch.equal(voted.q[0], db_q[1]) and math.isclose(float(voted.distance[0]), 0.06**2, rel_tol=1e-4)
+    # Refined within the voted object: between its three templates' poses, 30..40 degrees.
+    ref = match(idx, db_obj, db_q, query, k=4, refine=True, vote=True)
+    angle = math.degrees(float(quaternion_angle(ref.q[0], db_q[0])))
+    assert ref.obj.item() == 1 and 30 <= angle <= 40
+    clear = match(idx, db_obj, db_q, torch.tensor([[0.0]]), k=4, vote=True)  # an exact hit outweighs the rest
+    assert clear.obj.item() == 0
+
+
+def test_vote_needs_neighbours():
+    from tests.conftest import compose
+    from tripose.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match="retrieval.vote .* needs retrieval.k >= 2"):
+        validate(compose(["retrieval.vote=true"]))

@@ -117,3 +117,5 @@ def validate_retrieval(cfg: DictConfig) -> None:
         raise ConfigError(f"retrieval.k must be >= 1, got {r.k}")
     if r.refine and int(r.k) < 2:
         raise ConfigError("retrieval.refine averages the top-k rotations and needs retrieval.k >= 2")
+    if r.get("vote", False) and int(r.k) < 2:
+        raise ConfigError("retrieval.vote lets the top-k vote for the object and needs retrieval.k >= 2")

@@ -72,9 +72,11 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
                     out.setdefault(k, np.zeros((len(obj), *v.shape[1:]), v.dtype))[sel] = v
         return out
 
-    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg),
-                 cfg.retrieval.backend, cfg.retrieval.kind)
-    protocol = (f"data.crop={patch.crop}, {lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
+    r = cfg.retrieval
+    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg), r.backend, r.kind,
+                 int(r.k), bool(r.refine), bool(r.get("vote", False)))
+    protocol = (f"data.crop={patch.crop}, retrieval k={r.k} refine={r.refine} vote={r.get('vote', False)}, "
+                f"{lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
                 f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}")
     md = (f"# Ladder of {ckpt.parent.parent}\n\n{protocol}\n\n{lad.table()}\n\n"
           f"Photo/render colour ratio over the objects' pixels: R {lad.ratio[0]:.2f}, G {lad.ratio[1]:.2f}, "

@@ -75,7 +75,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
     r = cfg.retrieval
     index = Index(f_db, r.backend, r.kind)
-    res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine))
+    res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine), vote=bool(r.get("vote", False)))
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
     if export == "bop":
         metrics["export/bop_rows"] = float(export_bop(cfg, dm, net, bf16, index, out_dir))
@@ -108,7 +108,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
-                  crop=dm.patch.crop, box_scale=dm.patch.box_scale)
+                  crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)))
     rows, frames = [], {}
     for i in range(len(test)):
         frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(test.obj[i]))

@@ -95,19 +95,20 @@ class Predictor:
         crop: how the run's templates were cut (``data.crop``): ``box`` cuts each detection on its
             box in one pass (:mod:`tripose.data.crop`), ``centre`` searches for the 3D centre.
         box_scale: a box crop's window side over the box's larger side (``patch.box_scale``).
+        vote: the top-k vote for the object (``retrieval.vote``).
     """
 
     def __init__(
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
-        crop: str = "centre", box_scale: float = 1.2,
+        crop: str = "centre", box_scale: float = 1.2, vote: bool = False,
     ) -> None:
         if crop not in CROPS:
             raise ValueError(f"data.crop must be one of {list(CROPS)}, got {crop!r}")
         if crop == "box" and (db.centre is None or db.focal is None):
             raise ValueError("box crops need each template's centre and focal length (templates cut by an older "
                              "tripose: delete the run's template cache to render them again)")
-        self.crop, self.box_scale = crop, float(box_scale)
+        self.crop, self.box_scale, self.vote = crop, float(box_scale), vote
         self.net, self.fmt, self.db, self.names, self.size = net.eval(), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
         self.cube = fmt.cube
@@ -135,7 +136,8 @@ class Predictor:
         dm = build_datamodule(cfg)
         dm.setup("predict")
         return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
-                   cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale)
+                   cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
+                   vote=bool(cfg.retrieval.get("vote", False)))
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
@@ -144,7 +146,7 @@ class Predictor:
 
     def match_inputs(self, x: torch.Tensor, k: int | None = None) -> Matches:
         """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame."""
-        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine)
+        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote)
 
     # --- images -------------------------------------------------------------------------------
     def _check(self, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -256,8 +258,8 @@ class Predictor:
         answer = None
         for _ in range(4):
             xin, Rc = self._cut(view, X)
-            m = match(self.index, self.db.obj, self.db.q, self.describe(xin), self.k, self.refine)
-            best = int(m.neighbours[0, 0])
+            m = self.match_inputs(xin)
+            best = int(m.best[0])
             if box is not None and centre is None:
                 # The box centre is not the object centre's projection: shift by the matched
                 # template's offset between the two (metres at the centre plane).
@@ -303,7 +305,7 @@ class Predictor:
             cut = cut_box(view, box, max(z, self.cube), self.cube, self.size, self.box_scale)
             xin = self.fmt(torch.from_numpy(cut.patch.rgb)[None], torch.from_numpy(cut.patch.depth)[None])
             m = self.match_inputs(xin)
-            best = int(m.neighbours[0, 0])
+            best = int(m.best[0])
             c = self.db.centre[best].double().numpy()
             X = cut.Rc.T @ np.array([c[0], c[1], c[2] * cut.focal / float(self.db.focal[best])])
             if answer is None or float(m.distance[0]) < answer[0]:
@@ -319,7 +321,7 @@ class Predictor:
 
         q, R = in_image(m.q[0])
         obj = int(m.obj[0])
-        alts, seen = [], {(obj, int(m.neighbours[0, 0]))}
+        alts, seen = [], {(obj, int(m.best[0]))}
         for j in range(1, m.neighbours.shape[1]):
             t_idx = int(m.neighbours[0, j])
             if t_idx < 0 or (int(self.db.obj[t_idx]), t_idx) in seen:

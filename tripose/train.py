@@ -150,6 +150,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
         names=dm.names, symmetries=dm.symmetries, retrieval_backend=cfg.retrieval.backend,
         retrieval_kind=cfg.retrieval.kind, k=cfg.retrieval.k, refine=cfg.retrieval.refine,
+        vote=bool(cfg.retrieval.get("vote", False)),
     )
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
     # The datamodule shards the evaluation queries per rank itself (and every rank needs all the

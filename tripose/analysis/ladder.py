@@ -86,7 +86,7 @@ def ladder(
     net: torch.nn.Module, fmt: InputFormat, db: SampleSet, test: SampleSet,
     render_test_poses: Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]],
     names: Sequence[str], symmetries: Sequence[torch.Tensor] | None = None, bf16: bool = False,
-    backend: str = "auto", kind: str = "flat",
+    backend: str = "auto", kind: str = "flat", k: int = 1, refine: bool = False, vote: bool = False,
 ) -> Ladder:
     """Measures the ladder.
 
@@ -97,13 +97,13 @@ def ladder(
             the templates are (:func:`tripose.data.sets.render_views` per object): ``rgb``,
             ``depth``, ``mask`` and their own stored ``q``, in the order given.
         names, symmetries: the objects' names and symmetry quaternions (for ``acc_20_sym``).
-        bf16, backend, kind: as the run evaluates.
+        bf16, backend, kind, k, refine, vote: as the run evaluates (``retrieval``).
     """
     f_db = embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16)
     index = Index(f_db, backend, kind)
 
     def run(rgb: torch.Tensor, depth: torch.Tensor):
-        return match(index, db.obj, db.q, embed(net, _inputs(fmt, rgb, depth), bf16), 1)
+        return match(index, db.obj, db.q, embed(net, _inputs(fmt, rgb, depth), bf16), k, refine, vote=vote)
 
     rows: dict[str, dict[str, float]] = {}
     nearest = nearest_templates(test.obj, test.q, db.obj, db.q, k=1)[:, 0]
@@ -136,7 +136,7 @@ def ladder(
     if symmetries is not None:
         err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))
     err = torch.where(m.obj == test.obj, err, torch.full_like(err, 180.0))
-    return Ladder(rows, ratio, err, m.neighbours[:, 0], nearest, len(test))
+    return Ladder(rows, ratio, err, m.best, nearest, len(test))
 
 
 def worst_crops_figure(lad: Ladder, test: SampleSet, db: SampleSet, names: Sequence[str], n: int = 32) -> Figure:

@@ -35,8 +35,9 @@ class TriposeModule(L.LightningModule):
         retrieval_backend: ``auto``, ``faiss`` or ``torch``.
         symmetries: optional per-object (n_o, 4) symmetry quaternions; adds the ``*_sym`` metrics.
         retrieval_kind: index kind (``flat``, ``ivf``, ``hnsw``; :class:`tripose.retrieval.index.Index`).
-        k, refine: neighbours kept, and whether their rotations refine the top-1's
-            (:func:`tripose.retrieval.match.match`); 1 and False are the paper's 1-NN.
+        k, refine, vote: neighbours kept, whether their rotations refine the top-1's, and whether
+            they vote for the object (:func:`tripose.retrieval.match.match`); 1, False, False are
+            the paper's 1-NN.
 
     After each evaluation, ``last_metrics`` holds the metrics and ``last_eval`` the descriptors,
     objects, rotations and predictions, for callbacks (figures) and entry points.
@@ -54,11 +55,12 @@ class TriposeModule(L.LightningModule):
         retrieval_kind: str = "flat",
         k: int = 1,
         refine: bool = False,
+        vote: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"])
         self.symmetries = symmetries
-        self.retrieval_kind, self.k, self.refine = retrieval_kind, k, refine
+        self.retrieval_kind, self.k, self.refine, self.vote = retrieval_kind, k, refine, vote
         # Overall scalars from torchmetrics (sum states: they reduce across processes).
         self.metrics = nn.ModuleDict({"cls": ClassificationRate(), "acc": AngularAccuracy(), "err": MeanAngleError()})
         self.last_eval: dict[str, torch.Tensor] = {}
@@ -105,7 +107,8 @@ class TriposeModule(L.LightningModule):
         if 0 not in cat or 1 not in cat:
             return
         db, qs = cat[0], cat[1]
-        res = match(Index(db["f"], self.retrieval_backend, self.retrieval_kind), db["obj"], db["q"], qs["f"], self.k, self.refine)
+        res = match(Index(db["f"], self.retrieval_backend, self.retrieval_kind), db["obj"], db["q"], qs["f"], self.k, self.refine,
+                    vote=self.vote)
         for metric in self.metrics.values():  # this process's queries; compute() sums every rank's states
             metric.reset()
             metric.update(res.obj, res.q, qs["obj"], qs["q"])

@@ -5,7 +5,8 @@ can never fall below the template spacing. With ``refine``, the rotation is inst
 distance-weighted average of the top-k neighbours that show the top-1's object at a pose near
 the top-1's; that interpolates between grid poses. Neighbours far from the top-1's pose (the
 other side of a symmetric object, say) are left out, since averaging across them gives a pose
-that none of them supports.
+that none of them supports. With ``vote``, the object is the one the top-k favour (inverse
+distance weights), not the top-1's alone.
 """
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ class Matches:
         distance: (Q,) squared descriptor distance to the top-1 (lower = more confident).
         neighbours: (Q, k) template indices, nearest first.
         distances: (Q, k) their squared distances.
+        best: (Q,) the template the answer comes from: the nearest, or with a vote the nearest
+            of the voted object (its pose, and its box for the Predictor's translation).
     """
 
     obj: torch.Tensor
@@ -34,6 +37,11 @@ class Matches:
     distance: torch.Tensor
     neighbours: torch.Tensor
     distances: torch.Tensor
+    best: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.best is None:  # the answer's template: the nearest, unless a vote chose another object
+            object.__setattr__(self, "best", self.neighbours[:, 0].clamp(min=0))
 
 
 def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -56,7 +64,7 @@ def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 
 def match(
     index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor, k: int = 1,
-    refine: bool = False, refine_max_deg: float = 25.0,
+    refine: bool = False, refine_max_deg: float = 25.0, vote: bool = False,
 ) -> Matches:
     """Matches query descriptors against the templates.
 
@@ -67,6 +75,8 @@ def match(
         k: neighbours kept (and averaged over, with ``refine``).
         refine: average the rotations of the top-1's object among the top-k, weighted by inverse
             descriptor distance, keeping neighbours within ``refine_max_deg`` of the top-1's pose.
+        vote: the object is the one with the largest sum of inverse descriptor distances over
+            the top-k (not the top-1's alone), and its nearest neighbour takes the top-1's place.
 
     Returns:
         :class:`Matches`.
@@ -74,15 +84,24 @@ def match(
     d, i = index.search(queries, k=k)
     valid = i >= 0
     i_safe = i.clamp(min=0)
-    obj, q = db_obj[i_safe[:, 0]], db_q[i_safe[:, 0]]
+    first = torch.zeros(len(i), dtype=torch.long)  # the answer's position among the neighbours
+    if vote and i.shape[1] > 1:
+        w = valid / (d.clamp(min=0).sqrt() + 1e-6)
+        n_obj = int(db_obj.max()) + 1 if len(db_obj) else 1
+        votes = torch.zeros(len(i), n_obj, dtype=w.dtype).scatter_add_(1, db_obj[i_safe], w)
+        winner = votes.argmax(1)
+        first = ((db_obj[i_safe] == winner[:, None]) & valid).float().argmax(1)
+    best = i_safe.gather(1, first[:, None])[:, 0]
+    obj, q = db_obj[best], db_q[best]
     if refine and i.shape[1] > 1:
         nq = db_q[i_safe]  # (Q, k, 4)
         near = quaternion_angle(nq, q[:, None, :].expand_as(nq)) <= torch.deg2rad(torch.tensor(refine_max_deg))
         keep = valid & (db_obj[i_safe] == obj[:, None]) & near
-        keep[:, 0] = True  # the top-1 always counts
+        keep[torch.arange(len(i)), first] = True  # the answer's own template always counts
         # Inverse L2 distance, floored so that an exact hit does not take all the weight of its neighbours
         # unless it is far closer than they are.
         l2 = d.clamp(min=0).sqrt()
-        w = keep / (l2 + 1e-3 * l2[:, :1] + 1e-12)
+        l2_best = l2.gather(1, first[:, None])
+        w = keep / (l2 + 1e-3 * l2_best + 1e-12)
         q = average_quaternions(nq, w)
-    return Matches(obj=obj, q=q, distance=d[:, 0], neighbours=i, distances=d)
+    return Matches(obj=obj, q=q, distance=d.gather(1, first[:, None])[:, 0], neighbours=i, distances=d, best=best)
