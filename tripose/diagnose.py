@@ -50,7 +50,7 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
     if not hasattr(dm.objects, "real_samples"):
-        raise ValueError(f"tripose.diagnose needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
+        raise ValueError(f"the ladder needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
     dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
     net = load_network(cfg, ckpt)
     db, test = dm.sets["db"], dm.sets["test"]
