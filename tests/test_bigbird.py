@@ -115,3 +115,28 @@ def test_tiny_training_on_bigbird(bigbird, tmp_path):
     # 2 objects x 2 cameras x 4 angles = 16 real crops; half are the test set.
     assert m["test/n"] == 8 and m["test/obj_toy_a/n"] == 4
     assert 0.0 <= m["test/classification"] <= 1.0
+
+
+def test_box_crops_match_box_cut_renders(bigbird, tmp_path):
+    """data.crop=box on BigBIRD: the window comes from the box of the object's mask, and the crop's
+    mask matches the box-cut render of the pose it stores; without masks it is refused."""
+    from tripose.render.renderer import Renderer
+
+    root, _ = bigbird
+    src = BigBirdObjects(root, cameras=(1, 5), angle_step=9)
+    a = src.real_samples(CUBE, SIZE, crop="box", box_scale=1.2)
+    meshes = src.meshes()
+    spec = PatchSpec(SIZE, CUBE, 2, crop="box", box_scale=1.2)
+    with Renderer(2 * SIZE, 2 * SIZE) as r:
+        for i in range(0, len(a["obj"]), 3):
+            R = quaternion_to_matrix(a["q"][i].astype(np.float64))
+            d = float(np.linalg.norm(a["centre"][i]))
+            ref = render_patches(r, [meshes[a["obj"][i]]], [R[None]], [np.array([d])], spec, "ref")
+            m, rm = a["mask"][i, 0], ref["mask"][0, 0]
+            assert (m & rm).sum() / (m | rm).sum() > 0.85, i
+    bare = tmp_path / "bare"
+    shutil.copytree(root, bare)
+    for masks in bare.glob("*/masks"):
+        shutil.rmtree(masks)
+    with pytest.warns(UserWarning, match="no masks folder"), pytest.raises(ValueError, match="data.crop=box needs the object's box"):
+        BigBirdObjects(bare, cameras=(1,), angle_step=9).real_samples(CUBE, SIZE, crop="box")
