@@ -36,6 +36,13 @@ def main(batch: int = 1024, repeats: int = 10) -> dict:
     rgb = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
     depth = np.full((480, 640), 0.6, np.float32)
     out["image_detection_ms"] = 1e3 * median_time(lambda: p.predict(rgb, LINEMOD_K, bbox=[280, 200, 80, 80], depth=depth), repeats)
+    # The same detection colour-only with box crops (data.crop=box): one cut on the box, one match.
+    box_db = fake_set(6 * 623, 6, 64, 0)
+    box_db.centre = torch.tensor([0.0, 0.0, 1.0]).repeat(len(box_db), 1)
+    box_db.focal = torch.full((len(box_db),), 64 * 572.4 / (1.2 * 70))
+    pb = Predictor(DescriptorNet(3, 32, 64), InputFormat(("rgb",), "fixed", 0.25), box_db, [f"o{i}" for i in range(6)], 64,
+                   k=5, bf16=True, crop="box")
+    out["image_detection_box_ms"] = 1e3 * median_time(lambda: pb.predict(rgb, LINEMOD_K, bbox=[280, 200, 80, 80]), repeats)
     return out
 
 
@@ -45,6 +52,7 @@ def report(r: dict) -> str:
         f"| batched (1024 patches): patches/s, descriptor + 1-NN over 3,738 templates | {r['batched_patches_per_s']:,.0f} | {r['batched_patches_per_s_bf16']:,.0f} |",
         f"| one patch: latency (ms) | {r['single_patch_ms']:.2f} | {r['single_patch_ms_bf16']:.2f} |",
         f"| one detection in a 640x480 RGB-D image (crop, rounds, pose): ms | | {r['image_detection_ms']:.1f} |",
+        f"| one detection in a 640x480 colour image, box crops (one cut, one match): ms | | {r['image_detection_box_ms']:.1f} |",
     ])
 
 
