@@ -77,6 +77,20 @@ def test_several_detections_at_once(runs):
     assert isinstance(outs, list) and len(outs) == 2 and outs[0].to_dict() == outs[1].to_dict()
 
 
+def test_box_crops_match_a_frames_detections_in_one_batch(runs):
+    """A colour run (box crops): a list of boxes gives, in one batch, what each box gives alone."""
+    _, rgb, cache = runs
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    assert p.crop == "box"
+    view, bbox, _, _, _ = _scene(p, 3)
+    other = [bbox[0] + 3, bbox[1] - 2, bbox[2] - 4, bbox[3] + 2]
+    outs = p.predict(view.rgb, LINEMOD_K, bbox=[bbox, other])
+    for box, out in zip((bbox, other), outs):
+        one = p.predict(view.rgb, LINEMOD_K, bbox=box)
+        assert one.obj == out.obj and np.allclose(one.quaternion, out.quaternion, atol=1e-5)
+        assert np.allclose(one.t, out.t, atol=1e-6) and abs(one.distance - out.distance) < 1e-4
+
+
 def test_bad_inputs_name_the_problem(runs):
     rgbd, rgb, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])

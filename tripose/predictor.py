@@ -207,20 +207,30 @@ class Predictor:
             raise ValueError(f"{len(boxes)} boxes but {len(centres)} centres")
         view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
                     mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
-        out = [self._one(view, K, None if boxes is None else boxes[i], None if centres is None else centres[i], depth)
-               for i in range(n)]
+        if self.crop == "box" and boxes is not None and centres is None:
+            for b in boxes:
+                self._check_box(b, w, h)
+            out = self._boxes(view, K, [[float(v) for v in b] for b in boxes], depth)  # one batch for the frame
+        else:
+            out = [self._one(view, K, None if boxes is None else boxes[i], None if centres is None else centres[i], depth)
+                   for i in range(n)]
         return out if many else out[0]
+
+    @staticmethod
+    def _check_box(box, w: int, h: int) -> None:
+        x, y, bw, bh = (float(v) for v in box)
+        if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
+            raise ValueError(f"bbox {list(box)} is not inside the {w}x{h} image (x, y, w, h in pixels)")
 
     def _one(self, view: View, K: np.ndarray, box, centre, depth) -> Prediction:
         h, w = view.rgb.shape[:2]
         if box is not None:
+            self._check_box(box, w, h)
             x, y, bw, bh = (float(v) for v in box)
-            if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
-                raise ValueError(f"bbox {list(box)} is not inside the {w}x{h} image (x, y, w, h in pixels)")
         if self.crop == "box":
             if box is None:
                 raise ValueError("this run's patches are box crops (data.crop=box): give bbox=[x, y, w, h], not a centre")
-            return self._one_box(view, K, [x, y, bw, bh], depth)
+            return self._boxes(view, K, [[x, y, bw, bh]], depth)[0]
         if centre is not None:
             u, v = (float(c) for c in centre)
             if not (0 <= u < w and 0 <= v < h):
@@ -282,37 +292,42 @@ class Predictor:
         _, m, Rc, X = answer
         return self._prediction(m, Rc, X)
 
-    def _one_box(self, view: View, K: np.ndarray, box: list[float], depth: np.ndarray | None) -> Prediction:
-        """A box crop: one cut on the box, one match; the centre follows from the matched template.
+    def _boxes(self, view: View, K: np.ndarray, boxes: list[list[float]], depth: np.ndarray | None) -> list[Prediction]:
+        """Box crops of all of a frame's detections, matched in one batch: one cut on each box,
+        one match; each centre follows from its matched template.
 
         The template shows its object at the same size in its patch as the query does, so the
         object centre sits at the same metric offsets across the patch axis, at the template's
-        depth scaled by the ratio of the two patches' focal lengths. With depth channels, the
+        depth scaled by the ratio of the two patches' focal lengths. With depth channels, each
         depth cube is centred again on that estimate and matched once more.
         """
-        x, y, bw, bh = box
-        if depth is not None:
-            r = max(2, int(0.1 * min(bw, bh)))
-            u, v = int(x + bw / 2), int(y + bh / 2)
-            win = depth[max(0, v - r): v + r + 1, max(0, u - r): u + r + 1]
-            win = win[win > 0]
-        z = float(np.median(win)) + self.cube / 4 if depth is not None and win.size else None
-        if z is None:  # no depth: the templates' typical distance at this window's scale
-            _, _, half = box_window(K, box, 1.0, self.box_scale)
-            z = float((self.db.centre[:, 2] / self.db.focal).median()) * self.size * K[0, 0] / (2 * half)
-        answer = None
+        zs = []
+        for x, y, bw, bh in boxes:
+            z = None
+            if depth is not None:
+                r = max(2, int(0.1 * min(bw, bh)))
+                u, v = int(x + bw / 2), int(y + bh / 2)
+                win = depth[max(0, v - r): v + r + 1, max(0, u - r): u + r + 1]
+                win = win[win > 0]
+                z = float(np.median(win)) + self.cube / 4 if win.size else None
+            if z is None:  # no depth: the templates' typical distance at this window's scale
+                _, _, half = box_window(K, [x, y, bw, bh], 1.0, self.box_scale)
+                z = float((self.db.centre[:, 2] / self.db.focal).median()) * self.size * K[0, 0] / (2 * half)
+            zs.append(z)
+        answers: list[tuple | None] = [None] * len(boxes)
         for _ in range(2 if self.fmt.needs_depth else 1):
-            cut = cut_box(view, box, max(z, self.cube), self.cube, self.size, self.box_scale)
-            xin = self.fmt(torch.from_numpy(cut.patch.rgb)[None], torch.from_numpy(cut.patch.depth)[None])
-            m = self.match_inputs(xin)
-            best = int(m.best[0])
-            c = self.db.centre[best].double().numpy()
-            X = cut.Rc.T @ np.array([c[0], c[1], c[2] * cut.focal / float(self.db.focal[best])])
-            if answer is None or float(m.distance[0]) < answer[0]:
-                answer = (float(m.distance[0]), m, cut.Rc, X)
-            z = float(np.linalg.norm(X))
-        _, m, Rc, X = answer
-        return self._prediction(m, Rc, X)
+            cuts = [cut_box(view, b, max(z, self.cube), self.cube, self.size, self.box_scale) for b, z in zip(boxes, zs)]
+            rgb = torch.from_numpy(np.stack([c.patch.rgb for c in cuts]))
+            d = torch.from_numpy(np.stack([c.patch.depth for c in cuts]))
+            m = self.match_inputs(self.fmt(rgb, d))
+            for i, cut in enumerate(cuts):
+                best = int(m.best[i])
+                c = self.db.centre[best].double().numpy()
+                X = cut.Rc.T @ np.array([c[0], c[1], c[2] * cut.focal / float(self.db.focal[best])])
+                if answers[i] is None or float(m.distance[i]) < answers[i][0]:
+                    answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X)
+                zs[i] = float(np.linalg.norm(X))
+        return [self._prediction(m, Rc, X) for _, m, Rc, X in answers]
 
     def _prediction(self, m: Matches, Rc: np.ndarray, X: np.ndarray) -> Prediction:
         def in_image(q: torch.Tensor) -> tuple[list[float], np.ndarray]:
@@ -331,3 +346,9 @@ class Predictor:
             alts.append({"obj": o, "name": self.names[o], "quaternion": qa, "distance": float(m.distances[0, j])})
         return Prediction(obj=obj, name=self.names[obj], quaternion=q, R=R.tolist(), t=[float(c) for c in X],
                           distance=float(m.distance[0]), alternatives=alts)
+
+
+def _row(m: Matches, i: int) -> Matches:
+    """Query ``i`` of a batch of matches, as a batch of one."""
+    return Matches(obj=m.obj[i: i + 1], q=m.q[i: i + 1], distance=m.distance[i: i + 1], neighbours=m.neighbours[i: i + 1],
+                   distances=m.distances[i: i + 1], best=m.best[i: i + 1])
