@@ -47,5 +47,7 @@ augment:
     blur_sigma: [0.3, 1.2]
     noise: 0.03
     seed: ${seed}
+  occlusion:
+    p: 0.5               # occluders over half the rendered anchors: LM-O acc_20 0.367 -> 0.478 (docs/real-photos.md)
 trainer:
   max_epochs: 150        # ~45 min on 2 CPU cores after ~9 min of rendering
