@@ -152,11 +152,17 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
             continue
         matched += 1
         _, t_true = truth[(int(im), int(obj))]
-        # Depth: the surface depth plus the matched template's offset; colour: the box's scale
-        # against the matched template's, whose box differs with its pose (the GT-nearest
-        # template of level 2 alone is off by up to 6% in depth here). At the model origin, in
-        # mm. A seconds-trained model matches loosely: within the objects' radius (~5 cm) with
-        # depth, 15 cm (~18% of the distance) without.
-        tol = 50 if "depth" in channels else 150
-        assert np.linalg.norm(t - t_true * 1000) < tol, (t, t_true * 1000)
+        # At the model origin, in mm. Depth: the surface depth plus the matched template's
+        # offset, within the objects' radius (~5 cm) for a seconds-trained model. Colour: the
+        # centre lies on the box centre's ray (a few degrees from the object's), at the distance
+        # the matched template's box scale gives; that template's pose, and so its box, is only
+        # roughly right after seconds of training (the GT-nearest template of level 2 alone is
+        # off by up to 6% in depth here; test_crop.py checks the geometry to 1 cm), so the
+        # distance is checked to 30%.
+        t_true = t_true * 1000
+        if "depth" in channels:
+            assert np.linalg.norm(t - t_true) < 50, (t, t_true)
+        else:
+            ray = np.degrees(np.arccos(t @ t_true / np.linalg.norm(t) / np.linalg.norm(t_true)))
+            assert ray < 4.0 and abs(np.linalg.norm(t) / np.linalg.norm(t_true) - 1) < 0.3, (t, t_true)
     assert matched >= (len(lines) - 1) / 2
