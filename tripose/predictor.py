@@ -337,7 +337,7 @@ class Predictor:
         q, R = in_image(m.q[0])
         obj = int(m.obj[0])
         alts, seen = [], {(obj, int(m.best[0]))}
-        for j in range(1, m.neighbours.shape[1]):
+        for j in range(m.neighbours.shape[1]):  # from 0: a vote may have passed over the nearest
             t_idx = int(m.neighbours[0, j])
             if t_idx < 0 or (int(self.db.obj[t_idx]), t_idx) in seen:
                 continue
