@@ -5,7 +5,7 @@ import math
 
 from omegaconf import DictConfig, OmegaConf
 
-from tripose.data.crop import CROPS
+from tripose.data.crop import check_crop
 from tripose.data.patches import RGB_NORMS, check_channels
 from tripose.models.descriptor import _conv_out
 
@@ -56,9 +56,10 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"patch.size={size} is too small for the network (needs an integer >= 20)")
     if not cfg.patch.cube > 0:
         raise ConfigError(f"patch.cube must be > 0 metres, got {cfg.patch.cube}")
-    crop = cfg.data.get("crop", "auto")
-    if crop not in ("auto", *CROPS):
-        raise ConfigError(f"data.crop must be one of {['auto', *CROPS]}, got {crop!r}")
+    try:
+        check_crop(cfg.data.get("crop", "auto"), allow_auto=True)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     if not cfg.patch.get("box_scale", 1.2) >= 1:
         raise ConfigError(f"patch.box_scale must be >= 1 (the window holds the box), got {cfg.patch.box_scale}")
     if cfg.patch.render_scale < 1:

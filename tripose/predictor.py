@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from tripose.data.crop import CROPS, box_window, cut_box
+from tripose.data.crop import box_window, check_crop, cut_box
 from tripose.data.patches import InputFormat, extract
 from tripose.data.sets import SampleSet
 from tripose.data.view import View
@@ -103,8 +103,7 @@ class Predictor:
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False,
     ) -> None:
-        if crop not in CROPS:
-            raise ValueError(f"data.crop must be one of {list(CROPS)}, got {crop!r}")
+        check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
             raise ValueError("box crops need each template's centre and focal length (templates cut by an older "
                              "tripose: delete the run's template cache to render them again)")

@@ -30,6 +30,14 @@ from tripose.geometry.camera import ray_to_axis_rotation
 CROPS = ("centre", "box")
 
 
+def check_crop(crop: str, allow_auto: bool = False) -> str:
+    """``crop`` when it is a crop mode (or ``auto`` where allowed), else a ValueError naming
+    ``data.crop`` and its valid choices."""
+    if crop not in CROPS and not (allow_auto and crop == "auto"):
+        raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {crop!r}")
+    return crop
+
+
 def resolve_crop(crop: str, needs_depth: bool) -> str:
     """The crop mode for ``data.crop``: ``auto`` is ``box`` when no channel needs depth (a
     colour-only user has a box, not a distance), else ``centre``.
@@ -37,10 +45,8 @@ def resolve_crop(crop: str, needs_depth: bool) -> str:
     Raises:
         ValueError: naming ``data.crop`` and its valid choices.
     """
-    if crop == "auto":
+    if check_crop(crop, allow_auto=True) == "auto":
         return "centre" if needs_depth else "box"
-    if crop not in CROPS:
-        raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {crop!r}")
     return crop
 
 

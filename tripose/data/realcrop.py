@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tripose.data.crop import CROPS, cut_box, cut_centre
+from tripose.data.crop import check_crop, cut_box, cut_centre
 from tripose.data.view import View
 from tripose.geometry.quaternion import matrix_to_quaternion
 
@@ -27,9 +27,7 @@ class RealCrops:
     COLUMNS = ("rgb", "depth", "mask", "obj", "q", "centre", "focal", "scene", "frame", "visib", "has_depth")
 
     def __init__(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> None:
-        if crop not in CROPS:
-            raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {crop!r}")
-        self.cube, self.size, self.crop, self.box_scale = cube, size, crop, box_scale
+        self.cube, self.size, self.crop, self.box_scale = cube, size, check_crop(crop), box_scale
         self._cols: dict[str, list] = {k: [] for k in self.COLUMNS}
 
     def __len__(self) -> int:

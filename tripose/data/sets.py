@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 
 from tripose.augment.background import SmoothColour
 from tripose.data.cache import load_or_build
-from tripose.data.crop import CROPS, Cut, box_window, cut_centre
+from tripose.data.crop import Cut, box_window, check_crop, cut_centre
 from tripose.data.patches import extract
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation, project
@@ -72,8 +72,7 @@ class PatchSpec:
     box_scale: float = 1.2
 
     def __post_init__(self) -> None:
-        if self.crop not in CROPS:
-            raise ValueError(f"data.crop must be one of {['auto', *CROPS]}, got {self.crop!r}")
+        check_crop(self.crop)
         if not self.box_scale >= 1.0:
             raise ValueError(f"patch.box_scale must be >= 1 (the window holds the box), got {self.box_scale}")
 
