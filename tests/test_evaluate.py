@@ -166,3 +166,11 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
             ray = np.degrees(np.arccos(t @ t_true / np.linalg.norm(t) / np.linalg.norm(t_true)))
             assert ray < 4.0 and abs(np.linalg.norm(t) / np.linalg.norm(t_true) - 1) < 0.3, (t, t_true)
     assert matched >= (len(lines) - 1) / 2
+    # BOP's errors over the same rows: a row of the wrong object is wrong at every threshold,
+    # so no recall can exceed the share of rows that name the right object.
+    assert m["test/bop/n"] == m["export/bop_rows"]
+    for key in ("ar_mssd", "ar_mspd", "add_s_0.1d"):
+        assert 0 <= m[f"test/bop/{key}"] <= matched / (len(lines) - 1) + 1e-9, key
+    assert m["test/bop/ar_mssd_mspd"] == pytest.approx((m["test/bop/ar_mssd"] + m["test/bop/ar_mspd"]) / 2)
+    if "depth" in channels:  # depth puts translations within 5 cm: the loosest MSPD thresholds pass some
+        assert m["test/bop/ar_mspd"] > 0

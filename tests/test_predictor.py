@@ -91,12 +91,29 @@ def test_box_crops_match_a_frames_detections_in_one_batch(runs):
         assert np.allclose(one.t, out.t, atol=1e-6) and abs(one.distance - out.distance) < 1e-4
 
 
+def test_a_box_past_the_border_is_clipped_to_the_image(runs):
+    """BOP's amodal boxes and detectors run past the image border: the part inside is the box."""
+    rgbd, rgb, cache = runs
+    q = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, _, _, _ = _scene(q, 3)
+    x, y, w, h = bbox
+    past = [x, -20.0, w, y + h + 20.0]  # the top edge 20 px above the image, the rest as ``bbox``
+    inside = [x, 0.0, w, y + h]
+    a, b = q.predict(view.rgb, LINEMOD_K, bbox=past), q.predict(view.rgb, LINEMOD_K, bbox=inside)
+    assert a.obj == b.obj and np.allclose(a.quaternion, b.quaternion) and np.allclose(a.t, b.t)
+    assert Predictor._clip_box([-5, 470, 20, 30], 640, 480) == [0.0, 470.0, 15.0, 10.0]
+
+
 def test_bad_inputs_name_the_problem(runs):
     rgbd, rgb, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
     view, bbox, _, _, _ = _scene(p, 3)
-    with pytest.raises(ValueError, match="not inside the 640x480 image"):
-        p.predict(view.rgb, LINEMOD_K, bbox=[600, 400, 80, 90], depth=view.depth)
+    with pytest.raises(ValueError, match="no pixel inside the 640x480 image"):
+        p.predict(view.rgb, LINEMOD_K, bbox=[650, 400, 80, 90], depth=view.depth)
+    with pytest.raises(ValueError, match="positive width"):
+        p.predict(view.rgb, LINEMOD_K, bbox=[10, 10, 0, 20], depth=view.depth)
+    with pytest.raises(ValueError, match="positive width"):
+        p.predict(view.rgb, LINEMOD_K, bbox=[10, 10, float("nan"), 20], depth=view.depth)
     with pytest.raises(ValueError, match="principal point"):
         p.predict(view.rgb[:200, :300], LINEMOD_K, bbox=[10, 10, 20, 20], depth=view.depth[:200, :300])
     with pytest.raises(ValueError, match="need a depth image"):
@@ -129,5 +146,5 @@ def test_cli_prints_json(runs, tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout)
     assert res["obj"] == obj and len(res["quaternion"]) == 4 and len(res["t"]) == 3
-    bad = subprocess.run([*cmd[:-1], "bbox=[630,470,50,50]"], cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert bad.returncode != 0 and "not inside" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run([*cmd[:-1], "bbox=[650,470,50,50]"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert bad.returncode != 0 and "no pixel inside" in bad.stderr and "Traceback" not in bad.stderr

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig
+from tqdm.auto import tqdm
 
 from tripose.config import validate
 from tripose.data.datamodule import EvalBatches
@@ -78,7 +79,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine), vote=bool(r.get("vote", False)))
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
     if export == "bop":
-        metrics["export/bop_rows"] = float(export_bop(cfg, dm, net, bf16, index, out_dir))
+        metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir))
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
     write_json_atomic(out_dir / "metrics.json", metrics)
     write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
@@ -89,45 +90,57 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     acc.update(res.obj, res.q, test.obj, test.q)
     save_png(angle_error_histogram(*acc.histogram(), f"{cfg.data.name}: {len(test)} queries"), out_dir / "angle_error_histogram.png")
     print(format_table(metrics, dm.names))
+    if "test/bop/ar_mssd" in metrics:
+        print("BOP errors over {:.0f} targets: AR_MSSD {:.3f}, AR_MSPD {:.3f}, mean {:.3f} (no VSD: colour only), "
+              "ADD(-S) < 0.1d {:.3f}".format(*(metrics[f"test/bop/{k}"] for k in ("n", "ar_mssd", "ar_mspd", "ar_mssd_mspd", "add_s_0.1d"))))
     print(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
     return metrics
 
 
-def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path) -> int:
-    """Estimates the full 6D pose of every real test instance from its GT box (the detection),
-    as the Predictor does for a user's image, and writes the BOP19 results CSV.
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path) -> dict[str, float]:
+    """Estimates the full 6D pose of every real test instance from its own GT box (the detection),
+    as the Predictor does for a user's image; writes the BOP19 results CSV and scores the poses
+    with BOP's errors (:mod:`tripose.metrics.bop_errors`).
 
-    The box stands in for a detector; nothing else of the ground truth is used. Translations
-    refer to the BOP model's origin (the meshes were centred on their box centre for rendering).
+    The box stands in for a detector; nothing else of the ground truth is used for the estimate.
+    Translations refer to the BOP model's origin (the meshes were centred on their box centre
+    for rendering).
+
+    Returns:
+        ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
     """
-    from tripose.data.bop import bop_results_csv
+    from tripose.data.bop import BopObjects, bop_results_csv
+    from tripose.metrics.bop_errors import PoseErrors
     from tripose.predictor import Predictor
 
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
-    if info is None or not hasattr(objects, "gt_box"):
+    if info is None or not isinstance(objects, BopObjects):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)))
+    errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
+                        {o: objects.models_info[o] for o in objects.obj_ids})
     rows, frames = [], {}
     for i in range(len(test)):
-        frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(test.obj[i]))
-    for (scene, frame), objs in sorted(frames.items()):
+        frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(info["inst"][i]))
+    for (scene, frame), insts in tqdm(sorted(frames.items()), desc="export=bop: frames", leave=False):
         rgb, depth, K, _ = objects.read_frame(scene, frame)
         t0 = time.perf_counter()
-        preds = [p.predict(rgb, K, bbox=objects.gt_box(scene, frame, o), depth=depth) for o in objs]
+        preds = p.predict(rgb, K, bbox=[objects.instance_box(scene, frame, k) for k in insts], depth=depth)
         dt = time.perf_counter() - t0
-        for pr in preds:
+        for k, pr in zip(insts, preds):
             obj_id = objects.obj_ids[pr.obj]
-            R = np.asarray(pr.R)
-            t = np.asarray(pr.t) - R @ objects.centre(obj_id)  # box centre -> model origin
+            R = np.asarray(pr.R, np.float64)
+            t_mm = (np.asarray(pr.t) - R @ objects.centre(obj_id)) * 1000.0  # box centre -> model origin
             rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": 1.0 / (1.0 + pr.distance),
-                         "R": R, "t_mm": t * 1000.0, "time": dt})
-    name = f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
-    path = out_dir / name
+                         "R": R, "t_mm": t_mm, "time": dt})
+            gt_id, R_g, t_g = objects.gt_pose(scene, frame, k)
+            errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
+    path = out_dir / f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
     write_text_atomic(path, bop_results_csv(rows))
     print(f"BOP results ({len(rows)} estimates): {path}")
-    return len(rows)
+    return {"export/bop_rows": float(len(rows)), **errors.scores("test/bop")}
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:

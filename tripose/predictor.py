@@ -207,25 +207,31 @@ class Predictor:
         view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
                     mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
         if self.crop == "box" and boxes is not None and centres is None:
-            for b in boxes:
-                self._check_box(b, w, h)
-            out = self._boxes(view, K, [[float(v) for v in b] for b in boxes], depth)  # one batch for the frame
+            out = self._boxes(view, K, [self._clip_box(b, w, h) for b in boxes], depth)  # one batch for the frame
         else:
             out = [self._one(view, K, None if boxes is None else boxes[i], None if centres is None else centres[i], depth)
                    for i in range(n)]
         return out if many else out[0]
 
     @staticmethod
-    def _check_box(box, w: int, h: int) -> None:
-        x, y, bw, bh = (float(v) for v in box)
-        if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
-            raise ValueError(f"bbox {list(box)} is not inside the {w}x{h} image (x, y, w, h in pixels)")
+    def _clip_box(box, w: int, h: int) -> list[float]:
+        """The box [x, y, w, h] clipped to the image (amodal boxes and detectors run past its
+        border); a box with no pixel inside, or not four finite numbers, is refused."""
+        try:
+            x, y, bw, bh = (float(v) for v in box)
+        except (TypeError, ValueError):
+            raise ValueError(f"bbox {box!r} is not [x, y, w, h] in pixels") from None
+        if not all(np.isfinite([x, y, bw, bh])) or bw <= 0 or bh <= 0:
+            raise ValueError(f"bbox {list(box)} is not [x, y, w, h] with a positive width and height")
+        x0, y0, x1, y1 = max(x, 0.0), max(y, 0.0), min(x + bw, float(w)), min(y + bh, float(h))
+        if x1 <= x0 or y1 <= y0:
+            raise ValueError(f"bbox {list(box)} has no pixel inside the {w}x{h} image (x, y, w, h in pixels)")
+        return [x0, y0, x1 - x0, y1 - y0]
 
     def _one(self, view: View, K: np.ndarray, box, centre, depth) -> Prediction:
         h, w = view.rgb.shape[:2]
         if box is not None:
-            self._check_box(box, w, h)
-            x, y, bw, bh = (float(v) for v in box)
+            x, y, bw, bh = self._clip_box(box, w, h)
         if self.crop == "box":
             if box is None:
                 raise ValueError("this run's patches are box crops (data.crop=box): give bbox=[x, y, w, h], not a centre")

@@ -251,20 +251,23 @@ class BopObjects:
                              f"(got {box!r}), which data.crop=box needs")
         return [float(b) for b in box]
 
-    def gt_box(self, scene: int, frame: int, obj: int) -> list[float]:
-        """The GT detection box [x, y, w, h] (``bbox_visib``, else ``bbox_obj``) of object index
-        ``obj`` in a frame: what a detector would hand the pose estimator (``export=bop``)."""
-        gt, _, info = self._gt[scene]
-        obj_id = self.obj_ids[obj]
-        where = self.scene_dir(scene) / "scene_gt_info.json"
-        for k, g in enumerate(gt.get(str(frame), [])):
-            if int(g["obj_id"]) == obj_id:
-                entry = info.get(str(frame), [])[k] if str(frame) in info else {}
-                box = entry.get("bbox_visib") or entry.get("bbox_obj")
-                if not box or box[2] <= 0 or box[3] <= 0:
-                    raise ValueError(f"{where}: frame {frame}, object {obj_id} has no bbox_visib/bbox_obj box")
-                return [float(b) for b in box]
-        raise ValueError(f"{self.scene_dir(scene) / 'scene_gt.json'}: frame {frame} has no object {obj_id}")
+    def gt_pose(self, scene: int, frame: int, k: int) -> tuple[int, np.ndarray, np.ndarray]:
+        """The ``k``-th GT instance of a frame: (object id, R (3, 3), t (3,) in mm, BOP's units)."""
+        g = self._gt[scene][0][str(frame)][k]
+        return int(g["obj_id"]), np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3), np.asarray(g["cam_t_m2c"], np.float64)
+
+    def eval_points(self, obj_id: int) -> np.ndarray:
+        """(P, 3) model points in mm for BOP's pose errors: the vertices of ``models_eval`` (BOP's
+        evaluation models, resampled uniformly) when the root has them, else of the model."""
+        path = self.root / "models_eval" / f"obj_{obj_id:06d}.ply"
+        path = path if path.is_file() else self.model_path(obj_id)
+        try:
+            mesh = trimesh.load(path, process=False, force="mesh")
+        except Exception as e:  # trimesh raises many types on a broken file
+            raise ValueError(f"{path}: cannot read the model's vertices ({e})") from e
+        if len(mesh.vertices) == 0:
+            raise ValueError(f"{path}: the model has no vertices")
+        return np.asarray(mesh.vertices, np.float64)
 
     def _camera(self, scene: int, frame: int) -> tuple[np.ndarray, float]:
         _, cam, _ = self._gt[scene]
@@ -310,17 +313,17 @@ class BopObjects:
         for s, f, k, o, R, t, vis in self._kept():
             # Boxes are read up front: a missing one fails before any image is read.
             box = self.instance_box(s, f, k) if crop == "box" else None
-            by_frame.setdefault((s, f), []).append((o, R, t, vis, box))
+            by_frame.setdefault((s, f), []).append((o, R, t, vis, box, k))
         crops = RealCrops(cube, size, crop, box_scale)
         for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
             rgb, depth, K, path = self.read_frame(s, f)
             h, w = rgb.shape[:2]
             view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
                         mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
-            for o, R, t, vis, box in insts:
+            for o, R, t, vis, box, k in insts:
                 centre = R @ self.centre(self.obj_ids[o]) + t
                 where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
-                crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box)
+                crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box, inst=k)
         return crops.arrays()
 
 

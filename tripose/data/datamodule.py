@@ -352,7 +352,7 @@ class TriposeDataModule(L.LightningDataModule):
         if "train" in self.sets:
             self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr)])
         self.sets["test"] = real.subset(te)
-        self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "visib")}
+        self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
 
     def train_dataloader(self) -> DataLoader:
         ds = TripletBatches(

@@ -24,7 +24,7 @@ class RealCrops:
         box_scale: a box crop's window side over the box's larger side.
     """
 
-    COLUMNS = ("rgb", "depth", "mask", "obj", "q", "centre", "focal", "scene", "frame", "visib", "has_depth")
+    COLUMNS = ("rgb", "depth", "mask", "obj", "q", "centre", "focal", "scene", "frame", "inst", "visib", "has_depth")
 
     def __init__(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> None:
         self.cube, self.size, self.crop, self.box_scale = cube, size, check_crop(crop), box_scale
@@ -36,6 +36,7 @@ class RealCrops:
     def add(
         self, view: View, R: np.ndarray, centre: np.ndarray, obj: int, scene: int, frame: int,
         visib: float = 1.0, has_depth: bool = True, where: str = "", box: list[float] | None = None,
+        inst: int = 0,
     ) -> None:
         """Cuts the crop of one instance.
 
@@ -46,6 +47,7 @@ class RealCrops:
             has_depth: whether the frame has measured depth at all.
             where: names the frame in error messages.
             box: [x, y, w, h] detection box in pixels (the window of ``box`` crops; needed then).
+            inst: the instance's position in its frame's ground truth (BOP's GT index).
         """
         if centre[2] <= self.cube / 2:
             raise ValueError(f"{where}: object centre at z={centre[2]:.3f} m is behind the camera or inside "
@@ -70,21 +72,22 @@ class RealCrops:
         c["focal"].append(np.float32(cut.focal))
         c["scene"].append(scene)
         c["frame"].append(frame)
+        c["inst"].append(inst)
         c["visib"].append(visib)
         # Measured depth inside the cube somewhere around the centre, not just a depth file.
         c["has_depth"].append(has_depth and bool((middle < 1.0).any()))
 
     def arrays(self) -> dict[str, np.ndarray]:
         """rgb (N,3,S,S) uint8, depth (N,1,S,S) float16, mask (N,1,S,S) bool, obj (N,) int64,
-        q (N,4) float32, centre (N,3) float32, focal (N,) float32, scene/frame (N,) int64,
+        q (N,4) float32, centre (N,3) float32, focal (N,) float32, scene/frame/inst (N,) int64,
         visib (N,) float32, has_depth (N,) bool."""
         c = self._cols
         if not c["obj"]:
             raise ValueError("no real crop was cut")
         out = {k: np.stack(c[k]) for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
         out["obj"] = np.asarray(c["obj"], np.int64)
-        out["scene"] = np.asarray(c["scene"], np.int64)
-        out["frame"] = np.asarray(c["frame"], np.int64)
+        for k in ("scene", "frame", "inst"):
+            out[k] = np.asarray(c[k], np.int64)
         out["visib"] = np.asarray(c["visib"], np.float32)
         out["has_depth"] = np.asarray(c["has_depth"], bool)
         return out

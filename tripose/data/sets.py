@@ -352,7 +352,7 @@ def build_sets(
 
 
 #: Bump when the way real crops are cut changes.
-REAL_VERSION = 2  # 2: centre and focal of each crop
+REAL_VERSION = 3  # 2: centre and focal of each crop; 3: the GT instance index
 
 
 def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.ndarray], bool]:
