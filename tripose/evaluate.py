@@ -91,8 +91,9 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     save_png(angle_error_histogram(*acc.histogram(), f"{cfg.data.name}: {len(test)} queries"), out_dir / "angle_error_histogram.png")
     print(format_table(metrics, dm.names))
     if "test/bop/ar_mssd" in metrics:
+        keys = ("n", "ar_mssd", "ar_mspd", "ar_mssd_mspd", "add_s_0.1d")
         print("BOP errors over {:.0f} targets: AR_MSSD {:.3f}, AR_MSPD {:.3f}, mean {:.3f} (no VSD: colour only), "
-              "ADD(-S) < 0.1d {:.3f}".format(*(metrics[f"test/bop/{k}"] for k in ("n", "ar_mssd", "ar_mspd", "ar_mssd_mspd", "add_s_0.1d"))))
+              "ADD(-S) < 0.1d {:.3f}".format(*(metrics[f"test/bop/{k}"] for k in keys)))
     print(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
     return metrics
 

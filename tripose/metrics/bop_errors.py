@@ -155,8 +155,10 @@ class PoseErrors:
         self.syms = {int(o): symmetry_transforms(i, max_sym_step) for o, i in infos.items()}
         self.rows: list[tuple[float, float, float]] = []
 
-    def add(self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
-            est_obj_id: int | None = None, R_e: np.ndarray | None = None, t_e: np.ndarray | None = None) -> tuple[float, float, float]:
+    def add(
+        self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
+        est_obj_id: int | None = None, R_e: np.ndarray | None = None, t_e: np.ndarray | None = None,
+    ) -> tuple[float, float, float]:
         """Scores one target: GT object ``obj_id`` at (R_g, t_g) in an image ``width`` pixels wide
         seen through K, against the estimate (``est_obj_id``, R_e, t_e), if any.
 
