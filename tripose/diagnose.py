@@ -31,7 +31,8 @@ from tripose.train import build_datamodule
 #: Keys of this command (everything else is a config override).
 OWN_KEYS = ("run_dir", "ckpt", "out")
 
-USAGE = """usage: python -m tripose.diagnose run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]
+USAGE = """usage: tripose-diagnose run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [overrides...]
+       (or python -m tripose.diagnose ...)
 
 The ladder of a trained run on its real test crops (or another BOP root's):
 grid oracle | renders of the test poses on black | on the real surroundings | at photo brightness | real crops.
@@ -98,5 +99,10 @@ def main(argv: list[str] | None = None) -> dict:
     return diagnose(cfg, ckpt, out_dir)
 
 
+def cli() -> None:
+    """The ``tripose-diagnose`` console script."""
+    run_cli(main, "tripose-diagnose", OWN_KEYS, USAGE)
+
+
 if __name__ == "__main__":
-    run_cli(main, "tripose.diagnose", OWN_KEYS, USAGE)
+    cli()

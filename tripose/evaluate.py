@@ -38,11 +38,20 @@ from tripose.train import build_datamodule, format_table
 
 #: Keys of this command (everything else is a config override).
 OWN_KEYS = ("run_dir", "ckpt", "out", "export")
+USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop] [overrides...]
+       (or python -m tripose.evaluate ...)
+
+A trained run's metrics on its test set or on other data; with export=bop (a BOP source) also the
+BOP19 results CSV of 6D poses from each test instance's GT box, scored with BOP's MSSD, MSPD, ADD(-S).
+Keys: run_dir (required), ckpt (default best), out (default <run>/eval/<data.name>), export;
+anything else is a config override of the run's config (data=..., retrieval.k=5, ...).
+Example: tripose-evaluate run_dir=outputs/lmo_colour/runs/<time> export=bop
+         tripose-evaluate run_dir=<run> data=linemod data.root=/data/bop/lmo data.real_train_fraction=0"""
 
 
 def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     """Splits ``key=value`` arguments into this command's keys and config overrides."""
-    return parse_run_args(argv, OWN_KEYS, "tripose.evaluate")
+    return parse_run_args(argv, OWN_KEYS, "tripose.evaluate", USAGE)
 
 
 def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
@@ -150,5 +159,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     return evaluate(cfg, ckpt, out_dir, own.get("export"))
 
 
+def cli() -> None:
+    """The ``tripose-evaluate`` console script."""
+    run_cli(main, "tripose-evaluate", OWN_KEYS, USAGE)
+
+
 if __name__ == "__main__":
-    run_cli(main, "tripose.evaluate", OWN_KEYS)
+    cli()

@@ -20,7 +20,7 @@ from omegaconf import OmegaConf
 
 from tripose.config import ConfigError
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 def check_overrides(

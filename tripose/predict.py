@@ -20,14 +20,26 @@ import numpy as np
 import yaml
 
 KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k")
+USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
+                      bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]
+       (or python -m tripose.predict ...)
+
+The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
+bbox and center may be lists of them (bbox=[[...],[...]]): a frame's detections in one call.
+A box running past the image border is clipped to it. camera is a BOP camera.json.
+Example: tripose-predict run_dir=outputs/lmo_colour/runs/<time> image=000003.png \\
+           camera=lmo/camera.json bbox=[287,149,48,59]"""
 
 
 def parse(argv: list[str]) -> dict:
     """``key=value`` arguments, values read as YAML (lists, numbers)."""
+    if any(a in ("-h", "--help") for a in argv):
+        print(USAGE)
+        raise SystemExit(0)
     out = {}
     for a in argv:
         if "=" not in a:
-            raise SystemExit(f"tripose.predict: arguments are key=value, got {a!r}")
+            raise SystemExit(f"tripose.predict: arguments are key=value, got {a!r}\n{USAGE}")
         k, v = a.split("=", 1)
         if k not in KEYS:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
@@ -106,5 +118,10 @@ def _rounded(x, digits: int = 6):
     return x
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The ``tripose-predict`` console script."""
     main()
+
+
+if __name__ == "__main__":
+    cli()

@@ -64,10 +64,15 @@ def run(cfg: DictConfig, batches: int = 3, count: int = 8) -> list[Path]:
     return paths
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
     run(cfg, cfg.get("preview_batches", 3), cfg.get("preview_count", 8))
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The ``tripose-preview`` console script (and ``python -m tripose.preview``)."""
     main()
+
+
+if __name__ == "__main__":
+    cli()

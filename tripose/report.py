@@ -130,16 +130,29 @@ def build(root: Path, out: Path | None = None) -> Path:
     return report
 
 
+USAGE = """usage: tripose-report <multirun dir> [out=<dir>]   (or python -m tripose.report ...)
+
+One table and report.md (with plots) over the jobs of a Hydra multirun sweep (default out: the sweep folder).
+Example: tripose-report outputs/train/multiruns/<time>"""
+
+
 def main(argv: list[str] | None = None) -> Path:
     args = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in args):
+        print(USAGE)
+        raise SystemExit(0)
     pos = [a for a in args if "=" not in a]
     kw = dict(a.split("=", 1) for a in args if "=" in a)
     unknown = set(kw) - {"out"}
     if len(pos) != 1 or unknown:
-        raise SystemExit("usage: python -m tripose.report <multirun dir> [out=<dir>]"
-                         + (f" (unknown keys: {sorted(unknown)})" if unknown else ""))
+        raise SystemExit(USAGE + (f"\n(unknown keys: {sorted(unknown)})" if unknown else ""))
     return build(Path(pos[0]), Path(kw["out"]) if "out" in kw else None)
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The ``tripose-report`` console script."""
     main()
+
+
+if __name__ == "__main__":
+    cli()

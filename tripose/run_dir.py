@@ -21,8 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torch import nn
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-ROOT = CONF_DIR.parent
+CONF_DIR = Path(__file__).resolve().parent / "conf"  # shipped inside the package
 
 
 class RunDirError(ValueError):
@@ -166,7 +165,7 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
         if crop is not None and "data.crop" not in {_key(o) for o in overrides}:
             cfg.data.crop = crop
     with open_dict(cfg):
-        cfg.paths.root_dir = str(ROOT)
+        cfg.paths.root_dir = str(Path.cwd())  # as Hydra's runtime.cwd for a training
         cfg.paths.output_dir = str(output_dir or run_dir)
         if "hydra" in cfg:
             del cfg["hydra"]

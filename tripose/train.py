@@ -179,16 +179,21 @@ def run(cfg: DictConfig) -> dict[str, float]:
     return metrics
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     metrics = run(cfg)
     return metrics.get("test/acc_20_all")
 
 
-if __name__ == "__main__":
+def cli() -> None:
+    """The ``tripose-train`` console script (and ``python -m tripose.train``)."""
     import sys
 
     from tripose.overrides import exit_on_bad_overrides
 
     exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key: the nearest one, before Hydra starts
     main()
+
+
+if __name__ == "__main__":
+    cli()

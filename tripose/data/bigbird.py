@@ -38,7 +38,10 @@ _MESHES = ("textured_meshes/optimized_poisson_texture_mapped_mesh.obj", "texture
 
 
 def _h5(path: Path, key: str) -> np.ndarray:
-    import h5py
+    try:
+        import h5py
+    except ImportError:
+        raise ImportError("data=bigbird reads HDF5 files and needs h5py: pip install 'tripose[bigbird]'") from None
 
     if not path.is_file():
         raise FileNotFoundError(f"BigBIRD file not found: {path}")
