@@ -105,3 +105,18 @@ def test_pose_errors_collects_and_scores():
     assert scores["test/bop/ar_mssd"] == pytest.approx((1.0 + 0.0 + average_recall([off[0]], MSSD_TAUS)) / 3)
     assert scores["test/bop/add_s_0.1d"] == pytest.approx(1 / 3)
     assert scores["test/bop/ar_mssd_mspd"] == pytest.approx((scores["test/bop/ar_mssd"] + scores["test/bop/ar_mspd"]) / 2)
+
+
+def test_a_frames_estimates_are_matched_greedily_by_score():
+    info = {1: {"diameter": 10.0}, 2: {"diameter": 10.0}}
+    pe = PoseErrors({1: BOX, 2: BOX}, info)
+    near, far = T + [0.2, 0, 0], T + [0.0, 0, 30.0]
+    targets = [(1, np.eye(3), T), (1, np.eye(3), T + [50.0, 0, 0]), (2, np.eye(3), T)]
+    # The best-scored estimate takes the nearer of object 1's targets; the second the other one;
+    # object 2's target has only an estimate of object 1 left, so it is missed.
+    estimates = [(1, np.eye(3), far + [50.0, 0, 0], 0.5), (1, np.eye(3), near, 0.9), (1, np.eye(3), T, 0.1)]
+    pe.add_frame(targets, estimates, K, 640)
+    assert pe.rows[0][0] == pytest.approx(0.02) and pe.rows[1][0] == pytest.approx(3.0)
+    assert pe.rows[2] == (np.inf, np.inf, np.inf)
+    pe.add_frame(targets[:1], [], K, 640)  # no detection: missed
+    assert len(pe.rows) == 4 and pe.rows[3][0] == np.inf

@@ -174,3 +174,30 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
     assert m["test/bop/ar_mssd_mspd"] == pytest.approx((m["test/bop/ar_mssd"] + m["test/bop/ar_mspd"]) / 2)
     if "depth" in channels:  # depth puts translations within 5 cm: the loosest MSPD thresholds pass some
         assert m["test/bop/ar_mspd"] > 0
+        return
+    # The same boxes as a detector's file, plus a false positive of lower score in each frame:
+    # every detection gets a row with the detector's score, and the greedy matching finds the
+    # same estimates for the targets, so the recalls do not move.
+    import json
+
+    info = json.loads((root / "test" / "000001" / "scene_gt_info.json").read_text())
+    scene_gt = json.loads((root / "test" / "000001" / "scene_gt.json").read_text())
+    frames = {int(line.split(",")[1]) for line in lines[1:]}
+    dets = []
+    for f in sorted(frames):
+        for g, gi in zip(scene_gt[str(f)], info[str(f)]):
+            dets.append({"scene_id": 1, "image_id": f, "category_id": g["obj_id"], "bbox": gi["bbox_visib"], "score": 0.9})
+            dets.append({"scene_id": 1, "image_id": f, "category_id": g["obj_id"], "bbox": [5, 5, 40, 40], "score": 0.1})
+    path = tmp_path / "dets.json"
+    path.write_text(json.dumps(dets))
+    out = tmp_path / "with_dets"
+    d = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop", f"detections={path}", f"out={out}"])
+    rows = (out / "tripose_bop-test.csv").read_text().splitlines()[1:]
+    assert len(rows) == len(dets) == d["export/bop_rows"] and {float(r.split(",")[3]) for r in rows} == {0.9, 0.1}
+    assert d["test/bop/n"] == m["test/bop/n"]
+    for key in ("ar_mssd", "ar_mspd", "add_s_0.1d"):
+        assert d[f"test/bop/{key}"] >= m[f"test/bop/{key}"] - 1e-9, key
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps([{**dets[0], "category_id": 99}]))
+    with pytest.raises(ValueError, match=r"bad.json: entry 0: category_id 99 is not an object of this dataset"):
+        evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop", f"detections={bad}", f"out={out}"])

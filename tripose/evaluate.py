@@ -37,12 +37,14 @@ from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
 
 #: Keys of this command (everything else is a config override).
-OWN_KEYS = ("run_dir", "ckpt", "out", "export")
-USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop] [overrides...]
+OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections")
+USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop [detections=<file>]]
+                        [overrides...]
        (or python -m tripose.evaluate ...)
 
 A trained run's metrics on its test set or on other data; with export=bop (a BOP source) also the
-BOP19 results CSV of 6D poses from each test instance's GT box, scored with BOP's MSSD, MSPD, ADD(-S).
+BOP19 results CSV of 6D poses from each test instance's GT box (or from the boxes of a BOP
+default-detection JSON, detections=<file>), scored with BOP's MSSD, MSPD, ADD(-S).
 Keys: run_dir (required), ckpt (default best), out (default <run>/eval/<data.name>), export;
 anything else is a config override of the run's config (data=..., retrieval.k=5, ...).
 Example: tripose-evaluate run_dir=outputs/lmo_colour/runs/<time> export=bop
@@ -67,13 +69,16 @@ def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "t
     return buf.getvalue()
 
 
-def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = None) -> dict[str, float]:
+def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = None,
+             detections: str | None = None) -> dict[str, float]:
     """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs.
 
     With ``export="bop"`` (a BOP source), also the BOP19 results CSV of full 6D poses.
     """
     if export not in (None, "bop"):
         raise ValueError(f"export must be 'bop' or absent, got {export!r}")
+    if detections and export != "bop":
+        raise ValueError("detections=<file> gives the boxes of export=bop: add export=bop")
     validate(cfg)
     keep_freed_memory()
     t0 = time.perf_counter()
@@ -88,7 +93,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine), vote=bool(r.get("vote", False)))
     metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
     if export == "bop":
-        metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir))
+        metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir, detections))
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
     write_json_atomic(out_dir / "metrics.json", metrics)
     write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
@@ -107,19 +112,24 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     return metrics
 
 
-def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path) -> dict[str, float]:
-    """Estimates the full 6D pose of every real test instance from its own GT box (the detection),
-    as the Predictor does for a user's image; writes the BOP19 results CSV and scores the poses
-    with BOP's errors (:mod:`tripose.metrics.bop_errors`).
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path,
+               detections: str | None = None) -> dict[str, float]:
+    """Estimates full 6D poses in the real test frames, as the Predictor does for a user's image;
+    writes the BOP19 results CSV and scores the poses with BOP's errors
+    (:mod:`tripose.metrics.bop_errors`) against the real test instances.
 
-    The box stands in for a detector; nothing else of the ground truth is used for the estimate.
-    Translations refer to the BOP model's origin (the meshes were centred on their box centre
-    for rendering).
+    The boxes are each test instance's own GT box (standing in for a detector; nothing else of
+    the ground truth is used for the estimate), or with ``detections`` a BOP default-detection
+    file's boxes (:mod:`tripose.data.detections`): one estimate per detection, with the
+    detector's score, matched to the test instances by BOP's greedy rule. The object of each
+    estimate is the one tripose recognises. Translations refer to the BOP model's origin (the
+    meshes were centred on their box centre for rendering); ``time`` is the Predictor's per image.
 
     Returns:
         ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
     """
     from tripose.data.bop import BopObjects, bop_results_csv
+    from tripose.data.detections import read_detections
     from tripose.metrics.bop_errors import PoseErrors
     from tripose.predictor import Predictor
 
@@ -131,22 +141,37 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)))
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
-    rows, frames = [], {}
+    targets: dict[tuple[int, int], list[int]] = {}
     for i in range(len(test)):
-        frames.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(info["inst"][i]))
-    for (scene, frame), insts in tqdm(sorted(frames.items()), desc="export=bop: frames", leave=False):
+        targets.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(info["inst"][i]))
+    dets = read_detections(detections, objects.obj_ids, objects.frames()) if detections else None
+    frames = sorted(set(targets) | set(dets or {}))
+    rows = []
+    for scene, frame in tqdm(frames, desc="export=bop: frames", leave=False):
+        insts = targets.get((scene, frame), [])
+        if dets is None:
+            boxes, scores = [objects.instance_box(scene, frame, k) for k in insts], None
+        else:
+            found = dets.get((scene, frame), [])
+            boxes, scores = [list(d.bbox) for d in found], [d.score for d in found]
         rgb, depth, K, _ = objects.read_frame(scene, frame)
         t0 = time.perf_counter()
-        preds = p.predict(rgb, K, bbox=[objects.instance_box(scene, frame, k) for k in insts], depth=depth)
+        preds = p.predict(rgb, K, bbox=boxes, depth=depth) if boxes else []
         dt = time.perf_counter() - t0
-        for k, pr in zip(insts, preds):
+        estimates = []
+        for j, pr in enumerate(preds):
             obj_id = objects.obj_ids[pr.obj]
             R = np.asarray(pr.R, np.float64)
             t_mm = (np.asarray(pr.t) - R @ objects.centre(obj_id)) * 1000.0  # box centre -> model origin
-            rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": 1.0 / (1.0 + pr.distance),
-                         "R": R, "t_mm": t_mm, "time": dt})
-            gt_id, R_g, t_g = objects.gt_pose(scene, frame, k)
-            errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
+            score = 1.0 / (1.0 + pr.distance) if scores is None else scores[j]
+            rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": score, "R": R, "t_mm": t_mm, "time": dt})
+            estimates.append((obj_id, R, t_mm, score))
+        gts = [objects.gt_pose(scene, frame, k) for k in insts]
+        if dets is None:  # each target's own estimate
+            for (gt_id, R_g, t_g), (obj_id, R, t_mm, _) in zip(gts, estimates):
+                errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
+        else:
+            errors.add_frame(gts, estimates, K, rgb.shape[1])
     path = out_dir / f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
     write_text_atomic(path, bop_results_csv(rows))
     print(f"BOP results ({len(rows)} estimates): {path}")
@@ -156,7 +181,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     ckpt, cfg, out_dir = open_run(own, overrides, "eval")
-    return evaluate(cfg, ckpt, out_dir, own.get("export"))
+    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"))
 
 
 def cli() -> None:

@@ -251,6 +251,10 @@ class BopObjects:
                              f"(got {box!r}), which data.crop=box needs")
         return [float(b) for b in box]
 
+    def frames(self) -> set[tuple[int, int]]:
+        """Every posed (scene, image) id of the scenes read."""
+        return {(s, int(f)) for s in self.scenes for f in self._gt[s][0]}
+
     def gt_pose(self, scene: int, frame: int, k: int) -> tuple[int, np.ndarray, np.ndarray]:
         """The ``k``-th GT instance of a frame: (object id, R (3, 3), t (3,) in mm, BOP's units)."""
         g = self._gt[scene][0][str(frame)][k]

@@ -155,29 +155,57 @@ class PoseErrors:
         self.syms = {int(o): symmetry_transforms(i, max_sym_step) for o, i in infos.items()}
         self.rows: list[tuple[float, float, float]] = []
 
+    def errors(
+        self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
+        R_e: np.ndarray, t_e: np.ndarray,
+    ) -> tuple[float, float, float]:
+        """The errors of an estimate of the right object: (MSSD / diameter, MSPD in pixels of a
+        640-wide image, ADD(-S) / diameter), for GT object ``obj_id`` at (R_g, t_g) in an image
+        ``width`` pixels wide seen through K."""
+        pts, syms, d = self.points[obj_id], self.syms[obj_id], self.diameter[obj_id]
+        R_e, t_e = np.asarray(R_e, np.float64), np.asarray(t_e, np.float64).reshape(3)
+        R_g, t_g = np.asarray(R_g, np.float64), np.asarray(t_g, np.float64).reshape(3)
+        # ADD-S for objects with any symmetry (the LineMOD convention for eggbox and glue).
+        dist = adi(R_e, t_e, R_g, t_g, pts) if len(syms[0]) > 1 else add(R_e, t_e, R_g, t_g, pts)
+        return (mssd(R_e, t_e, R_g, t_g, pts, syms) / d,
+                mspd(R_e, t_e, R_g, t_g, K, pts, syms) * BOP_WIDTH / width,
+                dist / d)
+
     def add(
         self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
         est_obj_id: int | None = None, R_e: np.ndarray | None = None, t_e: np.ndarray | None = None,
     ) -> tuple[float, float, float]:
-        """Scores one target: GT object ``obj_id`` at (R_g, t_g) in an image ``width`` pixels wide
-        seen through K, against the estimate (``est_obj_id``, R_e, t_e), if any.
+        """Scores one target against its own estimate (``est_obj_id``, R_e, t_e), if any.
 
         Returns:
-            (MSSD / diameter, MSPD in 640-px pixels, ADD(-S) / diameter); inf for a wrong object.
+            :meth:`errors`, or inf for a wrong object or no estimate.
         """
         if est_obj_id != obj_id or R_e is None or t_e is None:
             row = (np.inf, np.inf, np.inf)
         else:
-            pts, syms, d = self.points[obj_id], self.syms[obj_id], self.diameter[obj_id]
-            R_e, t_e = np.asarray(R_e, np.float64), np.asarray(t_e, np.float64).reshape(3)
-            R_g, t_g = np.asarray(R_g, np.float64), np.asarray(t_g, np.float64).reshape(3)
-            # ADD-S for objects with any symmetry (the LineMOD convention for eggbox and glue).
-            dist = adi(R_e, t_e, R_g, t_g, pts) if len(syms[0]) > 1 else add(R_e, t_e, R_g, t_g, pts)
-            row = (mssd(R_e, t_e, R_g, t_g, pts, syms) / d,
-                   mspd(R_e, t_e, R_g, t_g, K, pts, syms) * BOP_WIDTH / width,
-                   dist / d)
+            row = self.errors(obj_id, R_g, t_g, K, width, R_e, t_e)
         self.rows.append(row)
         return row
+
+    def add_frame(self, targets: Sequence[tuple[int, np.ndarray, np.ndarray]],
+                  estimates: Sequence[tuple[int, np.ndarray, np.ndarray, float]], K: np.ndarray, width: int) -> None:
+        """Scores a frame's targets against a detector's estimates, which are not paired with them.
+
+        Estimates go by descending score; each takes the unmatched target of its object with the
+        smallest MSSD (BOP matches per threshold; one greedy pass is the same whenever an object
+        has one target per frame, as in LineMOD). A target left unmatched is wrong at every threshold.
+
+        Args:
+            targets: (object id, R_g, t_g) per target; estimates: (object id, R_e, t_e, score).
+        """
+        rows: list[tuple[float, float, float] | None] = [None] * len(targets)
+        for obj_id, R_e, t_e, _ in sorted(estimates, key=lambda e: -e[3]):
+            free = [i for i, t in enumerate(targets) if t[0] == obj_id and rows[i] is None]
+            if free:
+                cand = {i: self.errors(obj_id, targets[i][1], targets[i][2], K, width, R_e, t_e) for i in free}
+                best = min(cand, key=lambda i: cand[i][0])
+                rows[best] = cand[best]
+        self.rows.extend(r if r is not None else (np.inf, np.inf, np.inf) for r in rows)
 
     def scores(self, prefix: str = "test/bop") -> dict[str, float]:
         """:func:`bop_scores` over every target added, plus ``<prefix>/n``."""
