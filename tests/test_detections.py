@@ -89,3 +89,20 @@ def test_randomly_damaged_files_fail_with_our_error_or_read(tmp_path):
             assert str(path) in str(e)
             failed += 1
     assert failed > 200  # most damages are caught (the rest change only ``time`` or keep a valid value)
+
+
+def test_detections_need_export_bop(tmp_path):
+    from tripose.evaluate import evaluate
+
+    with pytest.raises(ValueError, match="detections=<file> gives the boxes of export=bop: add export=bop"):
+        evaluate(None, tmp_path / "x.ckpt", tmp_path, export=None, detections=str(write(tmp_path, GOOD)))
+
+
+def test_bigbird_without_h5py_says_which_extra(tmp_path, monkeypatch):
+    import sys
+
+    from tripose.data.bigbird import _h5
+
+    monkeypatch.setitem(sys.modules, "h5py", None)  # as if not installed
+    with pytest.raises(ImportError, match=r"needs h5py: pip install 'tripose\[bigbird\]'"):
+        _h5(tmp_path / "x.h5", "depth")
