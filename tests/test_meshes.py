@@ -49,6 +49,12 @@ def test_bad_mesh_folders(tmp_path):
         MeshObjects(tmp_path / "empty")
     with pytest.raises(ValueError, match="data.units"):
         MeshObjects(_folder(tmp_path), units=0)
+    two = tmp_path / "two"
+    two.mkdir()
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(two / "004.obj")
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(two / "004.glb")
+    with pytest.raises(ValueError, match=r"004.glb and 004.obj in .* are one object in two formats"):
+        MeshObjects(two)
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "broken.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\n")

@@ -30,6 +30,13 @@ class MeshObjects:
         self.files = sorted(p for p in self.root.iterdir() if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
         if not self.files:
             raise FileNotFoundError(f"data.root: no mesh file ({', '.join(MESH_SUFFIXES)}) in {self.root}")
+        by_name: dict[str, list[Path]] = {}
+        for p in self.files:
+            by_name.setdefault(p.stem, []).append(p)
+        twice = [files for files in by_name.values() if len(files) > 1]
+        if twice:  # one model in two formats would become two objects of one name
+            raise ValueError(f"data.root: {' and '.join(p.name for p in twice[0])} in {self.root} are one object "
+                             "in two formats: keep one file per object")
         self.units, self.color = float(units), tuple(int(c) for c in color)
 
     @property
