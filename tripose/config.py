@@ -83,6 +83,15 @@ def validate(cfg: DictConfig) -> None:
     frac = cfg.data.get("real_train_fraction", 0.5)
     if not 0 <= frac <= 1:
         raise ConfigError(f"data.real_train_fraction must be in [0, 1], got {frac}")
+    protocol = cfg.data.get("protocol", "paper")
+    if protocol not in ("paper", "bop"):
+        raise ConfigError(f"data.protocol must be 'paper' (half of the real test crops train) or 'bop' "
+                          f"(no test image trains), got {protocol!r}")
+    if protocol == "bop" and frac > 0:
+        raise ConfigError(f"data.protocol=bop trains on no test image, but data.real_train_fraction={frac}: "
+                          "set it to 0, or data.protocol=paper for the paper's split")
+    if cfg.data.get("train_split") and cfg.data.get("train_split") == cfg.data.get("split"):
+        raise ConfigError(f"data.train_split={cfg.data.train_split} is the test split itself (data.split)")
     p_bg = cfg.data.get("p_real_background", 0.0)
     if not 0 <= p_bg <= 1:
         raise ConfigError(f"data.p_real_background must be in [0, 1], got {p_bg}")

@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 from tripose.augment.inplane import InplaneJitter
 from tripose.augment.occlusion import Occlusion
 from tripose.config import ConfigError, validate
+from tripose.data.bop import BopObjects
 from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
@@ -31,8 +32,15 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
     """The datamodule described by ``cfg.data``, ``cfg.views``, ``cfg.patch`` and ``cfg.noise``."""
     d = cfg.data
     fmt = InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube)
+    objects = instantiate(d.objects)
+    real_train = None
+    if d.get("train_split"):  # BOP's protocol: real training frames from their own split
+        if not isinstance(objects, BopObjects):
+            raise ConfigError(f"data.train_split needs a BOP source (data=bop or data=linemod), not data={d.name}")
+        real_train = instantiate(d.objects, split=d.train_split, obj_ids=list(objects.obj_ids), scenes=None,
+                                 targets=None, min_visib=d.get("train_min_visib", d.min_visib))
     return TriposeDataModule(
-        objects=instantiate(d.objects),
+        objects=objects,
         views=ViewSpec(**cfg.views),
         patch=patch_spec(cfg, fmt),
         val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
@@ -55,6 +63,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         input_dtype=input_dtype(cfg.trainer.get("precision")),
         lighting=light_spec(cfg),
         occlusion=occlusion(cfg),
+        real_train_source=real_train,
     )
 
 

@@ -84,6 +84,7 @@ class BopObjects:
         min_visib: float = 0.0,
         names: Mapping[int, str] | None = None,
         models: str = "models",
+        targets: str | None = None,
     ) -> None:
         self.root = require_root(root, "BOP dataset root", "give the BOP dataset root, e.g. data.root=../shared/data/lmo")
         self.models_dir = self.root / models
@@ -105,6 +106,8 @@ class BopObjects:
                 raise FileNotFoundError(f"data.scenes: no scene folders (NNNNNN) in {split_dir}")
         self.scenes = [int(s) for s in scenes]
         self._gt = {s: self._read_scene(s) for s in self.scenes}
+        self.targets_path = None if not targets else (Path(targets) if Path(targets).is_absolute() else self.root / targets)
+        self._targets = None if self.targets_path is None else _read_targets(self.targets_path)
         seen = sorted({int(g["obj_id"]) for gt, _, _ in self._gt.values() for inst in gt.values() for g in inst})
         self.obj_ids = [int(o) for o in obj_ids] if obj_ids is not None else seen
         if not self.obj_ids:
@@ -164,6 +167,7 @@ class BopObjects:
         return {
             "source": "bop", "root": str(self.root), "obj_ids": self.obj_ids, "scenes": self.scenes,
             "split": self.split, "files": file_fingerprint(files, self.root), "adapter": 1,
+            **({} if self.targets_path is None else {"targets": file_fingerprint([self.targets_path], self.root)}),
         }
 
     def centre(self, obj_id: int) -> np.ndarray:
@@ -222,16 +226,18 @@ class BopObjects:
                         continue
                     # No scene_gt_info.json (allowed when min_visib is 0): every instance counts as visible.
                     vis = info[f][k].get("visib_fract", 1.0) if f in info else 1.0
-                    if vis < self.min_visib:
+                    if self._targets is not None:  # BOP's targets decide, whatever their visibility
+                        if (s, int(f), o) not in self._targets:
+                            continue
+                    elif vis < self.min_visib:
                         continue
                     R = np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
                     t = np.asarray(g["cam_t_m2c"], np.float64) * MM
                     out.append((s, int(f), k, index[o], R, t, float(vis)))
         if not out:
-            raise ValueError(
-                f"no GT instance of objects {self.obj_ids} in {self.root / self.split} scenes {self.scenes} "
-                f"has visib_fract >= data.min_visib={self.min_visib}"
-            )
+            which = (f"is a target of {self.targets_path}" if self._targets is not None
+                     else f"has visib_fract >= data.min_visib={self.min_visib}")
+            raise ValueError(f"no GT instance of objects {self.obj_ids} in {self.root / self.split} scenes {self.scenes} {which}")
         return out
 
     def instance_box(self, scene: int, frame: int, k: int) -> list[float]:
@@ -329,6 +335,22 @@ class BopObjects:
                 where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
                 crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box, inst=k)
         return crops.arrays()
+
+
+def _read_targets(path: Path) -> set[tuple[int, int, int]]:
+    """The (scene, image, object) ids of a BOP targets file (``test_targets_bop19.json``: a list of
+    ``{"scene_id", "im_id", "obj_id", "inst_count"}``); every GT instance of a listed object in a
+    listed image is a target."""
+    entries = read_json(path, "test targets (data.targets)")
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"{path}: a BOP targets file is a non-empty JSON list of {{scene_id, im_id, obj_id, inst_count}}")
+    out = set()
+    for i, e in enumerate(entries):
+        try:
+            out.add((int(e["scene_id"]), int(e["im_id"]), int(e["obj_id"])))
+        except (KeyError, TypeError, ValueError) as err:
+            raise ValueError(f"{path}: entry {i} is not {{scene_id, im_id, obj_id, inst_count}} ({err!r})") from None
+    return out
 
 
 def bop_results_csv(rows: list[dict]) -> str:

@@ -229,6 +229,8 @@ class TriposeDataModule(L.LightningDataModule):
         p_real_background: probability that a rendered anchor gets the surroundings of a real
             training crop as background instead of the noise (0: off).
         render_workers: processes that render the sets on a cache miss (same sets for any count).
+        real_train_source: another real source of the same objects (BOP's ``train`` or
+            ``train_pbr`` split, ``data.train_split``) whose crops all join S_train.
         input_dtype: dtype of the training batches' ``x``: bfloat16 under a bf16 trainer
             (``tripose.train`` sets it from ``trainer.precision``), else float32.
         lighting: sampled lights of the rendered sets (config group ``lighting``), or None.
@@ -261,9 +263,12 @@ class TriposeDataModule(L.LightningDataModule):
         input_dtype: torch.dtype = torch.float32,
         lighting: LightSpec | None = None,
         occlusion: Occlusion | None = None,
+        real_train_source=None,
     ) -> None:
         super().__init__()
         self.lighting, self.occlusion = lighting, occlusion
+        # Real frames of another split (BOP's train / train_pbr) whose crops all join S_train.
+        self.real_train_source = real_train_source
         self.input_dtype = input_dtype
         if render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {render_workers}")
@@ -350,7 +355,11 @@ class TriposeDataModule(L.LightningDataModule):
         if len(te) == 0:
             raise ValueError(f"data.real_train_fraction={self.real_train_fraction} leaves no real sample for the test set")
         if "train" in self.sets:
-            self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr)])
+            extra = []
+            if self.real_train_source is not None:
+                more, self.cache_hits["real_train"] = build_real(self.real_train_source, self.patch, self.cache_dir)
+                extra.append(SampleSet.from_arrays(more, real=True))
+            self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr), *extra])
         self.sets["test"] = real.subset(te)
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
 

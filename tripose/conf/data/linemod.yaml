@@ -4,6 +4,7 @@
 # `python -m tripose.train data=linemod data.root=../shared/data/lmo patch.channels=[rgb]`
 data:
   name: linemod
+  protocol: paper        # the paper's split of the real crops (data=bop: BOP's, no test image trains)
   root: null             # the BOP dataset root (holds models/ and the split folder)
   crop: auto             # centre | box (window from the GT box: bbox_visib, as a detector gives) | auto (box for colour-only channels)
   split: test            # split folder with the posed frames
