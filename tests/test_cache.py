@@ -50,7 +50,7 @@ def test_manifest_records_spec_checksum_and_arrays(tmp_path):
     ("manifest_garbage", "is unreadable"),
     ("manifest_other_spec", "was made with other settings"),
 ])
-def test_damaged_entries_are_rebuilt_naming_the_file(tmp_path, capsys, damage, reason):
+def test_damaged_entries_are_rebuilt_naming_the_file(tmp_path, caplog, damage, reason):
     load_or_build(tmp_path, "db", SPEC, _arrays)
     npz, manifest = _entry(tmp_path), _entry(tmp_path).with_suffix(".json")
     if damage == "flip_byte":
@@ -70,7 +70,7 @@ def test_damaged_entries_are_rebuilt_naming_the_file(tmp_path, capsys, damage, r
     calls = []
     arrays, hit = load_or_build(tmp_path, "db", SPEC, _counting_build(calls))
     assert not hit and calls == [1] and np.array_equal(arrays["q"], np.eye(4))
-    out = capsys.readouterr().out
+    out = caplog.text  # a warning in the log (Hydra's train.log under a training)
     assert f"rebuilding cache entry {npz}" in out and reason in out
     assert load_or_build(tmp_path, "db", SPEC, _counting_build(calls))[1]  # sound again
 

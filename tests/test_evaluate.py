@@ -106,6 +106,15 @@ def test_evaluate_a_toy_trained_colour_run_on_real_lmo_frames(tmp_path):
     assert cfg.patch.size == 32 and list(cfg.patch.channels) == ["rgb"]  # the run's own patch settings
 
 
+def test_train_log_holds_the_sets_the_epochs_and_the_final_table(trained):
+    """Hydra's train.log in the run folder: what the console showed, through ``logging``."""
+    run, _ = trained
+    log = (run / "train.log").read_text()
+    assert "sets\nset" in log and "(built)" in log  # the set summary
+    assert "epoch 0: classification=" in log  # a line per validated epoch
+    assert "test figures\nobject" in log and "metrics: " in log  # the final table
+
+
 def test_training_logs_the_test_figures_to_tensorboard(trained):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

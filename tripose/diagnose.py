@@ -12,6 +12,7 @@ template and the template nearest their GT pose).
 """
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from pathlib import Path
@@ -27,6 +28,8 @@ from tripose.io import write_json_atomic, write_text_atomic
 from tripose.plots import save_png
 from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 from tripose.train import build_datamodule
+
+log = logging.getLogger(__name__)
 
 #: Keys of this command (everything else is a config override).
 OWN_KEYS = ("run_dir", "ckpt", "out")
@@ -88,8 +91,8 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
     write_text_atomic(out_dir / "ladder.md", md)
     write_json_atomic(out_dir / "ladder.json", result)
     save_png(worst_crops_figure(lad, test, db, dm.names), out_dir / "worst_real_crops.png")
-    print(md)
-    print(f"diagnosis in {out_dir}")
+    log.info("ladder\n" + md)
+    log.info(f"diagnosis in {out_dir}")
     return result
 
 
@@ -99,10 +102,10 @@ def main(argv: list[str] | None = None) -> dict:
     return diagnose(cfg, ckpt, out_dir)
 
 
-def cli() -> None:
-    """The ``tripose-diagnose`` console script."""
-    run_cli(main, "tripose-diagnose", OWN_KEYS, USAGE)
+def cli(prog: str = "tripose-diagnose") -> None:
+    """The ``tripose-diagnose`` console script; ``prog`` names it in messages."""
+    run_cli(main, prog, OWN_KEYS, USAGE)
 
 
 if __name__ == "__main__":
-    cli()
+    cli("tripose.diagnose")

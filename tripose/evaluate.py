@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import sys
 import time
 from pathlib import Path
@@ -35,6 +36,8 @@ from tripose.retrieval.match import match
 from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 from tripose.runtime import keep_freed_memory
 from tripose.train import build_datamodule, format_table
+
+log = logging.getLogger(__name__)
 
 #: Keys of this command (everything else is a config override).
 OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections")
@@ -103,12 +106,12 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     acc = AngularAccuracy()
     acc.update(res.obj, res.q, test.obj, test.q)
     save_png(angle_error_histogram(*acc.histogram(), f"{cfg.data.name}: {len(test)} queries"), out_dir / "angle_error_histogram.png")
-    print(format_table(metrics, dm.names))
+    log.info("test figures\n" + format_table(metrics, dm.names))
     if "test/bop/ar_mssd" in metrics:
         keys = ("n", "ar_mssd", "ar_mspd", "ar_mssd_mspd", "add_s_0.1d")
-        print("BOP errors over {:.0f} targets: AR_MSSD {:.3f}, AR_MSPD {:.3f}, mean {:.3f} (no VSD: colour only), "
+        log.info("BOP errors over {:.0f} targets: AR_MSSD {:.3f}, AR_MSPD {:.3f}, mean {:.3f} (no VSD: colour only), "
               "ADD(-S) < 0.1d {:.3f}".format(*(metrics[f"test/bop/{k}"] for k in keys)))
-    print(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
+    log.info(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
     return metrics
 
 
@@ -174,7 +177,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
             errors.add_frame(gts, estimates, K, rgb.shape[1])
     path = out_dir / f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
     write_text_atomic(path, bop_results_csv(rows))
-    print(f"BOP results ({len(rows)} estimates): {path}")
+    log.info(f"BOP results ({len(rows)} estimates): {path}")
     return {"export/bop_rows": float(len(rows)), **errors.scores("test/bop")}
 
 
@@ -184,10 +187,10 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"))
 
 
-def cli() -> None:
-    """The ``tripose-evaluate`` console script."""
-    run_cli(main, "tripose-evaluate", OWN_KEYS, USAGE)
+def cli(prog: str = "tripose-evaluate") -> None:
+    """The ``tripose-evaluate`` console script; ``prog`` names it in messages."""
+    run_cli(main, prog, OWN_KEYS, USAGE)
 
 
 if __name__ == "__main__":
-    cli()
+    cli("tripose.evaluate")

@@ -70,9 +70,13 @@ def run_cli(main, prog: str, own_keys: Sequence[str], usage: str = "") -> None:
     """Runs a run command's ``main()`` as ``python -m``: a mistyped override gets the nearest key
     (the run's own overrides make its data group's keys valid), and bad input exits with one line
     naming it, no traceback."""
+    import logging
+
     from tripose.config import ConfigError
     from tripose.overrides import check_overrides
 
+    if not logging.getLogger().handlers:  # what the command reports, on stdout (Hydra does this for a training)
+        logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     try:
         own, overrides = parse_run_args(sys.argv[1:], own_keys, prog, usage)
         if overrides:

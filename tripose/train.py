@@ -1,6 +1,7 @@
 """Training entry point: ``python -m tripose.train [+experiment=NAME] [overrides]``."""
 from __future__ import annotations
 
+import logging
 import math
 import time
 from pathlib import Path
@@ -26,6 +27,8 @@ from tripose.render.lighting import LightSpec
 from tripose.resume import resume_config
 from tripose.run_dir import RunDirError
 from tripose.runtime import keep_freed_memory
+
+log = logging.getLogger(__name__)
 
 
 def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
@@ -145,7 +148,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
         if Path(cfg.paths.output_dir).resolve() != Path(cfg.resume).resolve():
             raise RunDirError(f"resume={cfg.resume} continues in that folder: hydra.run.dir must not point elsewhere "
                               f"(got {cfg.paths.output_dir})")
-        print(f"resuming {cfg.resume} from {cfg.ckpt_path}")
+        log.info(f"resuming {cfg.resume} from {cfg.ckpt_path}")
     validate(cfg)
     keep_freed_memory()  # steps reuse freed blocks instead of faulting in fresh pages (~30% faster)
     L.seed_everything(cfg.seed, workers=True)
@@ -183,8 +186,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
         write_json_atomic(out_dir / "metrics.json", metrics)
         if module.last_eval:
             write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
-        print(format_table(metrics, dm.names))
-        print(f"metrics: {out_dir / 'metrics.json'}")
+        log.info("test figures\n" + format_table(metrics, dm.names))
+        log.info(f"metrics: {out_dir / 'metrics.json'}")
     return metrics
 
 

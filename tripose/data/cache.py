@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from tripose.io import atomic_path, write_json_atomic
+
+log = logging.getLogger(__name__)
 
 #: Bump when the way sets are rendered or stored changes, so old caches are not reused.
 #: 2: manifests with checksums (version-1 entries have none and would be rebuilt anyway).
@@ -111,7 +114,7 @@ def load_or_build(
                 problem = f"{path.name} holds other arrays than its manifest lists"
             except (OSError, ValueError, KeyError) as e:
                 problem = f"{path.name} is unreadable ({e})"
-        print(f"tripose: rebuilding cache entry {path}: {problem}")
+        log.warning(f"tripose: rebuilding cache entry {path}: {problem}")
     # No manifest while the entry is rebuilt: a kill from here on leaves an entry that is refused.
     path.with_suffix(".json").unlink(missing_ok=True)
     arrays = dict(build())

@@ -5,6 +5,7 @@ and a batch is a few tensor gathers and a background fill, cheaper than a worker
 """
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator
 
 import lightning as L
@@ -31,6 +32,8 @@ from tripose.data.streams import reseed
 from tripose.data.triplets import TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.render.lighting import LightSpec
+
+log = logging.getLogger(__name__)
 
 
 class TripletBatches(IterableDataset):
@@ -329,7 +332,7 @@ class TriposeDataModule(L.LightningDataModule):
             self._add_real()
         if hasattr(self.objects, "symmetries"):
             self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]
-        print(summary(self.sets, self.names, self.cache_hits))
+        log.info("sets\n" + summary(self.sets, self.names, self.cache_hits))
         if eval_only:
             return
         db, tr = self.sets["db"], self.sets["train"]

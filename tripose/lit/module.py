@@ -1,6 +1,7 @@
 """LightningModule: triplet training and per-epoch 1-NN evaluation against the templates."""
 from __future__ import annotations
 
+import logging
 import warnings
 from collections.abc import Callable, Sequence
 
@@ -17,6 +18,8 @@ from tripose.metrics.retrieval import (
 )
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
+
+log = logging.getLogger(__name__)
 
 # Evaluation figures are computed on every rank from the gathered queries, so they need no
 # sync_dist reduction; Lightning's advice to add one does not apply.
@@ -126,7 +129,7 @@ class TriposeModule(L.LightningModule):
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False, sync_dist=False)
         if prefix == "val" and not self.trainer.sanity_checking:
             keys = ("classification", "acc_10", "acc_20", "acc_40", "mean_angle_err")
-            print(f"\nepoch {self.current_epoch}: " + "  ".join(f"{k}={m[f'val/{k}']:.3f}" for k in keys if f"val/{k}" in m))
+            log.info(f"epoch {self.current_epoch}: " + "  ".join(f"{k}={m[f'val/{k}']:.3f}" for k in keys if f"val/{k}" in m))
 
     def _gather_queries(
         self, qs: dict[str, torch.Tensor], pred: dict[str, torch.Tensor]
