@@ -119,12 +119,20 @@ def test_training_logs_the_test_figures_to_tensorboard(trained):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run, _ = trained
-    tags = set()
+    tags, scalars, hparams = set(), set(), {}
     for ev in {p.parent for p in (run / "tensorboard").rglob("events.out.tfevents*")}:
         acc = EventAccumulator(str(ev))
         acc.Reload()
         tags |= set(acc.Tags().get("images", []))
-    assert "test/angle_error_histogram" in tags
+        scalars |= set(acc.Tags().get("scalars", []))
+        hparams.update(acc.PluginTagToContent("hparams"))
+    assert {"test/angle_error_histogram", "test/queries_and_matches", "train/triplets"} <= tags
+    assert any(t.startswith("lr-") for t in scalars), scalars  # the learning-rate monitor
+    # One HParams session: the composed config with the final test figures.
+    assert "_hparams_/session_start_info" in hparams and "_hparams_/experiment" in hparams
+    start = hparams["_hparams_/session_start_info"].decode("latin-1")
+    assert "data/name" in start and "loss/_target_" in start
+    assert "test/acc_20_all" in hparams["_hparams_/experiment"].decode("latin-1")
     # 32-D descriptors: the embedding projector's files instead of a 3-D scatter.
     assert list((run / "tensorboard").rglob("projector_config.pbtxt"))
 

@@ -60,3 +60,21 @@ def test_tiny_rgbd_normals_training_and_preview(tmp_path, noise):
     img = cv2.imread(str(paths[0]))
     assert img.shape == (3 * (32 + 4), 4 * (3 * 32 + 4), 3)
     assert img.std() > 10  # not blank
+
+
+def test_logging_the_training_triplets_changes_no_draw(tmp_path):
+    """The TensorBoard triplet grid keeps a training batch's raw patches instead of drawing one:
+    a run with the callback and one without train to the same figures."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from tests.conftest import TINY_REAL
+
+    base = [*TINY_REAL, "trainer.max_epochs=2", "noise=shapes", "data.num_objects=2", f"paths.cache_dir={tmp_path / 'cache'}"]
+    with_grid = run(compose([*base, "callbacks.triplets.every_n_epochs=1"], output_dir=tmp_path / "a"))
+    without = run(compose([*base, "~callbacks.triplets"], output_dir=tmp_path / "b"))
+    keys = [k for k in with_grid if k.startswith("test/") and "time" not in k]
+    assert keys and all(with_grid[k] == without[k] for k in keys), {k: (with_grid[k], without[k]) for k in keys}
+    events = list((tmp_path / "a" / "tensorboard").rglob("events.out.tfevents*"))
+    acc = EventAccumulator(str(events[0].parent), size_guidance={"images": 0})
+    acc.Reload()
+    assert [e.step for e in acc.Images("train/triplets")] == [1, 4]  # each epoch's first batch (3 steps an epoch)

@@ -11,30 +11,11 @@ from pathlib import Path
 import cv2
 import hydra
 import numpy as np
-import torch
 from omegaconf import DictConfig
 
+from tripose.analysis.patch_grids import triplet_grid
 from tripose.config import validate
-from tripose.data.normals import normals_from_depth
 from tripose.io import atomic_path
-
-
-def _cell(rgb: torch.Tensor, depth: torch.Tensor, cube: float) -> np.ndarray:
-    """(3, S, S) colour and (1, S, S) depth -> (S, 3S, 3) uint8: colour | depth | normals."""
-    n = normals_from_depth(depth[None], cube)[0]
-    parts = [rgb, depth.expand(3, -1, -1), torch.where(n.abs().sum(0) > 0, (n + 1) / 2, 0)]
-    img = torch.cat([p.clamp(0, 1) for p in parts], dim=2)
-    return (img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
-
-
-def triplet_grid(batch: dict[str, torch.Tensor], raw: dict[str, torch.Tensor], count: int, cube: float, pad: int = 2) -> np.ndarray:
-    """A (3 rows x count) grid image of a batch's raw patches; (H, W, 3) uint8 RGB."""
-    rows = []
-    for role in ("anchor", "puller", "pusher"):
-        cells = [_cell(raw[f"rgb_{role}"][i], raw[f"depth_{role}"][i], cube) for i in range(count)]
-        cells = [np.pad(c, ((pad, pad), (pad, pad), (0, 0)), constant_values=255) for c in cells]
-        rows.append(np.concatenate(cells, axis=1))
-    return np.concatenate(rows, axis=0)
 
 
 def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
@@ -56,9 +37,9 @@ def run(cfg: DictConfig, batches: int = 3, count: int = 8) -> list[Path]:
     out = Path(cfg.paths.output_dir) / "preview"
     paths = []
     for i in range(batches):
-        batch, raw = ds.make_batch(return_raw=True)
+        _, raw = ds.make_batch(return_raw=True)
         path = out / f"batch_{i}.png"
-        write_png_atomic(path, triplet_grid(batch, raw, min(count, ds.batch), cfg.patch.cube))
+        write_png_atomic(path, triplet_grid(raw, min(count, ds.batch), cfg.patch.cube))
         paths.append(path)
     print("preview: " + ", ".join(str(p) for p in paths))
     return paths

@@ -11,7 +11,7 @@ import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from tripose.augment.inplane import InplaneJitter
 from tripose.augment.occlusion import Occlusion
@@ -22,6 +22,7 @@ from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
 from tripose.io import atomic_path, write_json_atomic
+from tripose.lit.callbacks import log_run_hparams
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
 from tripose.resume import resume_config
@@ -184,6 +185,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     })
     if trainer.is_global_zero:  # every rank holds the same gathered figures; one writes them
         write_json_atomic(out_dir / "metrics.json", metrics)
+        log_run_hparams(trainer, OmegaConf.to_container(cfg, resolve=True), metrics)
         if module.last_eval:
             write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
         log.info("test figures\n" + format_table(metrics, dm.names))

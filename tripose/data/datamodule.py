@@ -44,6 +44,11 @@ class TripletBatches(IterableDataset):
     which ``(epoch, rank)`` this is (the trainer's), else epochs are counted from 0 on rank 0.
     """
 
+    #: Set by :class:`tripose.lit.callbacks.TrainingTriplets`: keep the next batch's raw patches
+    #: (``make_batch(return_raw=True)`` draws exactly as a plain batch) in ``last_raw``.
+    want_raw: bool = False
+    last_raw: dict[str, torch.Tensor] | None = None
+
     def __init__(
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
@@ -98,7 +103,12 @@ class TripletBatches(IterableDataset):
         if self.background is not None:
             self.background.reset()  # e.g. the fractal noise's field bank: an epoch draws from its seed alone
         for _ in range(self.steps):
-            yield self.make_batch()
+            if self.want_raw:  # a batch for the TensorBoard grid: the same draws, its raw patches kept
+                batch, self.last_raw = self.make_batch(return_raw=True)
+                self.want_raw = False
+                yield batch
+            else:
+                yield self.make_batch()
 
     def make_batch(self, return_raw: bool = False):
         """One batch: ``x`` (3B, C, S, S) = anchors, pullers, pushers (in ``input_dtype``); plus

@@ -1,9 +1,11 @@
-"""Callbacks: figures of each evaluation in TensorBoard.
+"""Callbacks: what TensorBoard shows besides the scalars.
 
 The metrics themselves are computed by :class:`tripose.lit.module.TriposeModule` (torchmetrics
-classes, logged as scalars); this callback draws what is better seen than read: the angular-error
+classes, logged as scalars); these callbacks draw what is better seen than read: the angular-error
 histogram every ``every_n_epochs``, the 3-D descriptors as a scatter coloured by object (the
-paper's figure), and longer descriptors in TensorBoard's embedding projector at test time.
+paper's figure), longer descriptors in TensorBoard's embedding projector and test queries above
+their matched templates at test time (:class:`RetrievalFigures`), and the training triplets as
+the network gets them (:class:`TrainingTriplets`).
 """
 from __future__ import annotations
 
@@ -11,8 +13,26 @@ import lightning as L
 import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 
+from tripose.analysis.patch_grids import pair_grid, triplet_grid
 from tripose.metrics.retrieval import AngularAccuracy
 from tripose.plots import angle_error_histogram, descriptor_scatter
+
+
+def tensorboard_writer(trainer: L.Trainer):
+    """The run's TensorBoard SummaryWriter, or None without a TensorBoard logger."""
+    for lg in trainer.loggers:
+        if isinstance(lg, TensorBoardLogger):
+            return lg.experiment
+    return None
+
+
+def log_run_hparams(trainer: L.Trainer, config: dict, metrics: dict[str, float]) -> None:
+    """The composed config (flattened keys, ``data/root``, ...) with the final overall test figures
+    as TensorBoard hparams: the HParams tab then compares the jobs of a sweep side by side."""
+    final = {k: float(v) for k, v in metrics.items() if k.startswith("test/") and k.count("/") == 1}
+    for lg in trainer.loggers:
+        if isinstance(lg, TensorBoardLogger):
+            lg.log_hyperparams(config, final)
 
 
 class RetrievalFigures(L.Callback):
@@ -23,20 +43,15 @@ class RetrievalFigures(L.Callback):
         max_points: queries drawn in the scatter / projector at most (a seeded subset).
     """
 
-    def __init__(self, every_n_epochs: int = 5, max_points: int = 2000) -> None:
-        if every_n_epochs < 1 or max_points < 1:
-            raise ValueError(f"callbacks.figures: every_n_epochs and max_points must be >= 1, got {every_n_epochs}, {max_points}")
-        self.every_n_epochs, self.max_points = every_n_epochs, max_points
-
-    def _writer(self, trainer: L.Trainer):
-        for lg in trainer.loggers:
-            if isinstance(lg, TensorBoardLogger):
-                return lg.experiment
-        return None
+    def __init__(self, every_n_epochs: int = 5, max_points: int = 2000, pairs: int = 16) -> None:
+        if every_n_epochs < 1 or max_points < 1 or pairs < 0:
+            raise ValueError(f"callbacks.figures: every_n_epochs and max_points must be >= 1 and pairs >= 0, "
+                             f"got {every_n_epochs}, {max_points}, {pairs}")
+        self.every_n_epochs, self.max_points, self.pairs = every_n_epochs, max_points, pairs
 
     def _log(self, trainer: L.Trainer, module, test: bool) -> None:
         ev = getattr(module, "last_eval", None)
-        writer = self._writer(trainer)
+        writer = tensorboard_writer(trainer)
         if not ev or writer is None or not trainer.is_global_zero:
             return
         prefix, qs, step = ev["prefix"], ev["queries"], trainer.global_step
@@ -55,6 +70,14 @@ class RetrievalFigures(L.Callback):
         elif test:
             labels = [names[o] if o < len(names) else str(o) for o in obj.tolist()]
             writer.add_embedding(f, metadata=labels, tag=f"{prefix}_descriptors", global_step=step)
+        sets = getattr(trainer.datamodule, "sets", None) if trainer.datamodule is not None else None
+        if test and self.pairs and sets and "test" in sets and "index" in qs and "template" in ev:
+            # A seeded sample of queries (rows 1) above the templates they matched (rows 2).
+            n = min(self.pairs, len(qs["index"]))
+            pick = torch.randperm(len(qs["index"]), generator=torch.Generator().manual_seed(0))[:n]
+            q_rgb = sets["test"].rgb[qs["index"][pick]].float() / 255
+            t_rgb = sets["db"].rgb[ev["template"][pick]].float() / 255
+            writer.add_image(f"{prefix}/queries_and_matches", pair_grid(q_rgb, t_rgb), step, dataformats="HWC")
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or (trainer.current_epoch + 1) % self.every_n_epochs:
@@ -63,3 +86,45 @@ class RetrievalFigures(L.Callback):
 
     def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._log(trainer, pl_module, test=True)
+
+
+class TrainingTriplets(L.Callback):
+    """Logs a grid of training triplets (anchor, puller, pusher rows; colour | depth | normals per
+    cell) every ``every_n_epochs``: the first batch of the epoch, as the network got it.
+
+    The batch is the training's own (its raw patches are kept, no extra draw), so logging changes
+    no random stream: a run with and without it trains identically.
+
+    Args:
+        every_n_epochs: epochs between grids (the first epoch always gets one).
+        count: triplets in a grid.
+    """
+
+    def __init__(self, every_n_epochs: int = 10, count: int = 8) -> None:
+        if every_n_epochs < 1 or count < 1:
+            raise ValueError(f"callbacks.triplets: every_n_epochs and count must be >= 1, got {every_n_epochs}, {count}")
+        self.every_n_epochs, self.count = every_n_epochs, count
+
+    @staticmethod
+    def _dataset(trainer: L.Trainer):
+        loader = trainer.train_dataloader
+        return getattr(loader, "dataset", None)
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        ds = self._dataset(trainer)
+        due = trainer.current_epoch % self.every_n_epochs == 0
+        if ds is not None and hasattr(ds, "want_raw") and trainer.is_global_zero and due:
+            ds.want_raw = True
+
+    def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs, batch, batch_idx: int) -> None:
+        ds = self._dataset(trainer)
+        raw = getattr(ds, "last_raw", None)
+        if raw is None:
+            return
+        ds.last_raw = None
+        writer = tensorboard_writer(trainer)
+        if writer is not None:
+            n = min(self.count, len(raw["rgb_anchor"]))
+            cube = float(getattr(getattr(ds, "fmt", None), "cube", 0.4))
+            grid = triplet_grid(raw, n, cube)
+            writer.add_image("train/triplets", grid, trainer.global_step, dataformats="HWC")

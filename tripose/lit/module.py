@@ -61,7 +61,9 @@ class TriposeModule(L.LightningModule):
         vote: bool = False,
     ) -> None:
         super().__init__()
-        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"])
+        # Not logged here: the run logs its whole config with the final test figures at the end
+        # (tripose.lit.callbacks.log_run_hparams), one HParams session per run.
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"], logger=False)
         self.symmetries = symmetries
         self.retrieval_kind, self.k, self.refine, self.vote = retrieval_kind, k, refine, vote
         # Overall scalars from torchmetrics (sum states: they reduce across processes).
@@ -115,7 +117,7 @@ class TriposeModule(L.LightningModule):
         for metric in self.metrics.values():  # this process's queries; compute() sums every rank's states
             metric.reset()
             metric.update(res.obj, res.q, qs["obj"], qs["q"])
-        qs, pred = self._gather_queries(qs, {"obj": res.obj, "q": res.q, "distance": res.distance})
+        qs, pred = self._gather_queries(qs, {"obj": res.obj, "q": res.q, "distance": res.distance, "template": res.best})
         m = retrieval_metrics(pred["obj"], pred["q"], qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries)
         # The torchmetrics values are the overall ones (equal to retrieval_metrics' on the gathered set).
         m[f"{prefix}/classification"] = float(self.metrics["cls"].compute())
@@ -123,7 +125,7 @@ class TriposeModule(L.LightningModule):
         m[f"{prefix}/mean_angle_err"] = float(self.metrics["err"].compute())
         self.last_metrics = m
         self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": pred["obj"], "pred_q": pred["q"],
-                          "distance": pred["distance"]}
+                          "distance": pred["distance"], "template": pred["template"]}
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
         # Every rank holds the same gathered figures, so there is nothing left to reduce.
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False, sync_dist=False)

@@ -20,3 +20,11 @@ figures:
   _target_: tripose.lit.callbacks.RetrievalFigures
   every_n_epochs: 5     # angular-error histogram (and 3-D descriptor scatter) in TensorBoard
   max_points: 2000
+  pairs: 16             # test queries above their matched templates (an image in TensorBoard)
+triplets:
+  _target_: tripose.lit.callbacks.TrainingTriplets
+  every_n_epochs: 10    # a grid of the epoch's first training triplets, as the network got them
+  count: 8
+lr_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: epoch
