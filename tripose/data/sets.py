@@ -162,6 +162,7 @@ def random_rotations(n: int, inplane_max: float, rng: np.random.Generator) -> np
 
 def render_views(
     renderer: object, Rs: np.ndarray, ds: np.ndarray, patch: PatchSpec, desc: str = "", lights: np.ndarray | None = None,
+    progress: tqdm | None = None,
 ) -> dict[str, np.ndarray]:
     """Renders the renderer's current mesh at rotations ``Rs`` (N, 3, 3) and distances ``ds``
     (N,) on the optical axis, and cuts the patches as ``patch.crop`` says: ``rgb`` (N, 3, S, S)
@@ -169,10 +170,14 @@ def render_views(
     in the patch (``Rc @ R``: a box crop looks along its box centre's ray), ``centre`` (N, 3)
     float32 object centre in the patch camera (metres) and ``focal`` (N,) float32 its focal
     length in patch pixels (:class:`tripose.data.crop.Cut`). ``lights``: optional (N, 7) sampled
-    lights (:func:`tripose.render.lighting.sample_lights`), else the renderer's fixed light."""
+    lights (:func:`tripose.render.lighting.sample_lights`), else the renderer's fixed light.
+    ``progress``: a shared bar to advance per view (then ``desc`` opens no bar of its own)."""
     side = patch.size * patch.render_scale
     cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
-    for i, (R, d) in enumerate(tqdm(zip(Rs, ds), total=len(Rs), desc=desc, leave=False, disable=not desc)):
+    views = zip(Rs, ds) if progress is not None else tqdm(zip(Rs, ds), total=len(Rs), desc=desc, leave=False, disable=not desc)
+    for i, (R, d) in enumerate(views):
+        if progress is not None:
+            progress.update(1)
         t = np.array([0.0, 0.0, float(d)])
         light = None if lights is None else lights[i]
         if patch.crop == "box":
@@ -245,10 +250,12 @@ def render_patches(
         per_obj = [{k: np.concatenate([c[k] for c in cs]) for k in cs[0]} for cs in chunks]
     else:
         per_obj = []
-        for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
-            renderer.set_mesh(mesh)
-            per_obj.append(render_views(renderer, Rs, ds, patch, f"render {desc} obj {o}",
-                                        None if lights is None else lights[o]))
+        # One bar over every object's views: its estimate covers the whole set, not one object.
+        with tqdm(total=sum(len(Rs) for Rs in rotations), desc=f"render {desc}", unit="view", leave=False) as bar:
+            for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
+                bar.set_description(f"render {desc}: object {o + 1} of {len(meshes)}")
+                renderer.set_mesh(mesh)
+                per_obj.append(render_views(renderer, Rs, ds, patch, lights=None if lights is None else lights[o], progress=bar))
     out = {k: np.concatenate([a[k] for a in per_obj]) for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
     out["obj"] = np.concatenate([np.full(len(Rs), o, np.int64) for o, Rs in enumerate(rotations)])
     return out

@@ -71,7 +71,11 @@ def render_in_workers(
                              initargs=(list(meshes), side)) as pool:
         # map keeps the task order; chunks of one object are contiguous, so appending restores it.
         results = pool.map(_run, tasks)
-        for (o, Rs, *_), arrays in tqdm(zip(tasks, results), total=len(tasks), desc=f"render {desc} ({workers} workers)",
-                                        leave=False):
-            out[o].append(arrays)
+        # One bar over every view of every object (chunks arrive in order, each one object's).
+        total = sum(len(t[1]) for t in tasks)
+        with tqdm(total=total, desc=f"render {desc} ({workers} workers)", unit="view", leave=False) as bar:
+            for (o, Rs, *_), arrays in zip(tasks, results):
+                bar.set_description(f"render {desc} ({workers} workers): object {o + 1} of {len(meshes)}")
+                bar.update(len(Rs))
+                out[o].append(arrays)
     return out
