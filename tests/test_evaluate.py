@@ -39,7 +39,7 @@ def test_merge_overrides_replaces_keys_and_groups():
 def test_evaluate_reproduces_the_training_runs_test_metrics(trained, tmp_path):
     run, cache = trained
     out = tmp_path / "eval"
-    m = evaluate_main([f"run_dir={run}", f"out={out}", f"paths.cache_dir={cache}"])
+    m = evaluate_main([f"run_dir={run}", f"out={out}", f"paths.cache_dir={cache}", "device=cpu"])
     train_m = json.loads((run / "metrics.json").read_text())
     for k in ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/n", "test/obj_toy1/acc_20"):
         assert m[k] == pytest.approx(train_m[k], abs=1e-9), k
@@ -77,6 +77,8 @@ def test_bad_run_dirs_and_checkpoints(trained, tmp_path):
         evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "patch.channels=[rgb]", f"out={tmp_path / 'x'}"])
     with pytest.raises(RunDirError, match="descriptor length"):
         evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "model.descriptor_dim=8", f"out={tmp_path / 'x'}"])
+    with pytest.raises(ValueError, match="device must be auto, cpu, cuda"):
+        evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "device=tpu", f"out={tmp_path / 'x'}"])
     truncated = tmp_path / "trunc.ckpt"
     truncated.write_bytes((run / "checkpoints" / "last.ckpt").read_bytes()[:5000])
     with pytest.raises(RunDirError, match="cannot read checkpoint"):

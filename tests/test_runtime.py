@@ -38,3 +38,17 @@ def test_freed_batch_buffers_stay_in_the_heap_for_reuse():
     size = 900 * 4 * 64 * 64 * 4
     assert _kept_after_free(False) < size  # default: unmapped on free, faulted in again next step
     assert _kept_after_free(True) >= size
+
+
+def test_device_names():
+    import torch
+
+    from tripose.runtime import resolve_device
+
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(ValueError, match="device must be auto, cpu, cuda or cuda:<n>, got 'gpu'"):
+        resolve_device("gpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="device=cuda, but torch .* sees no CUDA device"):
+            resolve_device("cuda")

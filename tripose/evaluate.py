@@ -34,13 +34,13 @@ from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
 from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
-from tripose.runtime import keep_freed_memory
+from tripose.runtime import keep_freed_memory, resolve_device
 from tripose.train import build_datamodule, format_table
 
 log = logging.getLogger(__name__)
 
 #: Keys of this command (everything else is a config override).
-OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections")
+OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections", "device")
 USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop [detections=<file>]]
                         [overrides...]
        (or python -m tripose.evaluate ...)
@@ -48,7 +48,8 @@ USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<d
 A trained run's metrics on its test set or on other data; with export=bop (a BOP source) also the
 BOP19 results CSV of 6D poses from each test instance's GT box (or from the boxes of a BOP
 default-detection JSON, detections=<file>), scored with BOP's MSSD, MSPD, ADD(-S).
-Keys: run_dir (required), ckpt (default best), out (default <run>/eval/<data.name>), export;
+Keys: run_dir (required), ckpt (default best), out (default <run>/eval/<data.name>), export, detections,
+device (auto: a GPU if torch sees one | cpu | cuda);
 anything else is a config override of the run's config (data=..., retrieval.k=5, ...).
 Example: tripose-evaluate run_dir=outputs/lmo_colour/runs/<time> export=bop
          tripose-evaluate run_dir=<run> data=linemod data.root=/data/bop/lmo data.real_train_fraction=0"""
@@ -73,7 +74,7 @@ def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "t
 
 
 def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = None,
-             detections: str | None = None) -> dict[str, float]:
+             detections: str | None = None, device: str = "auto") -> dict[str, float]:
     """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs.
 
     With ``export="bop"`` (a BOP source), also the BOP19 results CSV of full 6D poses.
@@ -82,12 +83,13 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
         raise ValueError(f"export must be 'bop' or absent, got {export!r}")
     if detections and export != "bop":
         raise ValueError("detections=<file> gives the boxes of export=bop: add export=bop")
+    dev = resolve_device(device)
     validate(cfg)
     keep_freed_memory()
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
     dm.setup("test")
-    net = load_network(cfg, ckpt)
+    net = load_network(cfg, ckpt).to(dev)
     bf16 = cpu_bf16(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
     f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
@@ -141,7 +143,8 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
-                  crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)))
+                  crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
+                  device=str(next(net.parameters()).device))
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
     targets: dict[tuple[int, int], list[int]] = {}
@@ -184,7 +187,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     ckpt, cfg, out_dir = open_run(own, overrides, "eval")
-    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"))
+    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"), own.get("device", "auto"))
 
 
 def cli(prog: str = "tripose-evaluate") -> None:

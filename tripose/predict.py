@@ -19,9 +19,10 @@ import cv2
 import numpy as np
 import yaml
 
-KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k")
+KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device")
 USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
                       bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]
+                      [device=auto|cpu|cuda]
        (or python -m tripose.predict ...)
 
 The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
@@ -45,7 +46,7 @@ def parse(argv: list[str]) -> dict:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
-        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt") else v
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device") else v
     for req in ("run_dir", "image"):
         if req not in out:
             raise SystemExit(f"tripose.predict: {req}=... is required")
@@ -98,7 +99,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     try:
         with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
-            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args.get("k", 5)))
+            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args.get("k", 5)),
+                                   device=str(args.get("device", "auto")))
             out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None

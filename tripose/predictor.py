@@ -96,19 +96,24 @@ class Predictor:
             box in one pass (:mod:`tripose.data.crop`), ``centre`` searches for the 3D centre.
         box_scale: a box crop's window side over the box's larger side (``patch.box_scale``).
         vote: the top-k vote for the object (``retrieval.vote``).
+        device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
+            (:func:`tripose.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
 
     def __init__(
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
-        crop: str = "centre", box_scale: float = 1.2, vote: bool = False,
+        crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
     ) -> None:
+        from tripose.runtime import resolve_device
+
         check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
             raise ValueError("box crops need each template's centre and focal length (templates cut by an older "
                              "tripose: delete the run's template cache to render them again)")
         self.crop, self.box_scale, self.vote = crop, float(box_scale), vote
-        self.net, self.fmt, self.db, self.names, self.size = net.eval(), fmt, db, list(names), size
+        self.device = resolve_device(device)
+        self.net, self.fmt, self.db, self.names, self.size = net.eval().to(self.device), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
         self.cube = fmt.cube
         if index is None:
@@ -125,7 +130,7 @@ class Predictor:
 
     @classmethod
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
-                 refine: bool = False) -> "Predictor":
+                 refine: bool = False, device: str = "auto") -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders)."""
         from tripose.run_dir import compose_run, cpu_bf16, find_checkpoint, load_network
         from tripose.train import build_datamodule
@@ -136,7 +141,7 @@ class Predictor:
         dm.setup("predict")
         return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
-                   vote=bool(cfg.retrieval.get("vote", False)))
+                   vote=bool(cfg.retrieval.get("vote", False)), device=device)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:

@@ -13,6 +13,8 @@ import ctypes
 import ctypes.util
 import sys
 
+import torch
+
 # mallopt(3) parameter numbers (malloc.h).
 _M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
 
@@ -42,3 +44,23 @@ def keep_freed_memory(mmap_threshold: int = 256 << 20, trim_threshold: int = 512
     settings = ((_M_MMAP_THRESHOLD, mmap_threshold), (_M_TRIM_THRESHOLD, trim_threshold), (_M_TOP_PAD, 1 << 20))
     _applied = all(mallopt(k, v) == 1 for k, v in settings)
     return _applied
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """The torch device of a ``device=`` key: ``auto`` (CUDA when torch sees a GPU, else the
+    CPU), ``cpu``, ``cuda`` or ``cuda:<n>``.
+
+    Raises:
+        ValueError: an unknown name, or CUDA asked for where torch sees none.
+    """
+    name = str(name).strip().lower()
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cpu":
+        return torch.device("cpu")
+    if name == "cuda" or name.startswith("cuda:"):
+        if not torch.cuda.is_available():
+            raise ValueError(f"device={name}, but torch {torch.__version__} sees no CUDA device (a CPU build, or no GPU): "
+                             "use device=cpu or device=auto")
+        return torch.device(name)
+    raise ValueError(f"device must be auto, cpu, cuda or cuda:<n>, got {name!r}")
