@@ -437,7 +437,7 @@ def test_valid_overrides_pass(args):
         (["sed=1"], "unknown config key 'sed' (did you mean 'seed'?)"),
         (["dat=linemod"], "unknown config key 'dat' (did you mean 'data'?)"),
         (["frobnicate.x=1"], "unknown config key 'frobnicate.x' (to add a new key, write +frobnicate.x=...)"),
-        (["data=linemd"], "unknown option 'linemd' for config group 'data' (did you mean 'linemod'? options: bigbird, linemod, meshes, toy)"),
+        (["data=linemd"], "unknown option 'linemd' for config group 'data' (did you mean 'linemod'? options: bigbird, bop, linemod, meshes, toy)"),
         (["noise=fractl"], "unknown option 'fractl' for config group 'noise' (did you mean 'fractal'? options: fractal, none, real, shapes, white)"),
         (["-m", "loss=static,dynamc"], "unknown option 'dynamc' for config group 'loss' (did you mean 'dynamic'? options: dynamic, static)"),
         (["+experiment=dem"], "unknown option 'dem' for config group 'experiment' (did you mean 'demo'?"),

@@ -41,25 +41,98 @@ def read_json(path: Path, what: str) -> object:
         raise ValueError(f"BOP {what} {path} is not valid JSON: {e}") from e
 
 
-def _check_gt(gt: dict, info: dict, scene_dir: Path) -> None:
-    """Checks every GT entry up front, so that a malformed one is named by file and frame
-    instead of failing later as a bare KeyError or reshape error."""
+def _numbers(v, n: int | None = None) -> np.ndarray:
+    """``v`` as finite float64 numbers (``n`` of them if given); ValueError otherwise."""
+    if isinstance(v, bool) or (isinstance(v, list) and any(isinstance(x, bool) for x in v)):
+        raise ValueError(f"{v!r} is not numbers")
+    a = np.asarray(v, np.float64)  # TypeError / ValueError for other things
+    if (n is not None and a.size != n) or not np.isfinite(a).all():
+        raise ValueError(f"{v!r} is not {n or 'finite'} finite numbers")
+    return a.reshape(-1)
+
+
+def _entries(doc, path: Path, what: str) -> dict:
+    """A per-frame JSON file (``{"<frame>": ...}`` with integer keys) or a ValueError naming it."""
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: a BOP {what} file maps frame ids to entries, got {type(doc).__name__}")
+    for f in doc:
+        if not str(f).lstrip("-").isdigit():
+            raise ValueError(f"{path}: frame id {f!r} is not an integer")
+    return doc
+
+
+def _check_models_info(info, path: Path) -> dict[int, dict]:
+    """models_info.json: per object id, box (min_*, size_*) and diameter numbers, symmetries
+    as lists; a ValueError naming the file and object otherwise."""
+    if not isinstance(info, dict) or not info:
+        raise ValueError(f"BOP models info {path} lists no objects")
+    out = {}
+    for k, v in info.items():
+        where = f"{path}: object {k!r}"
+        if not str(k).isdigit():
+            raise ValueError(f"{where}: object ids are integers")
+        if not isinstance(v, dict):
+            raise ValueError(f"{where}: an object's entry is an object of numbers, got {type(v).__name__}")
+        try:
+            for key in ("min_x", "min_y", "min_z", "size_x", "size_y", "size_z", "diameter"):
+                if key in v:
+                    _numbers(v[key], 1)
+            for m in v.get("symmetries_discrete", []) or []:
+                _numbers(m, 16)
+            for c in v.get("symmetries_continuous", []) or []:
+                _numbers(c["axis"], 3), _numbers(c["offset"], 3)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{where}: {type(e).__name__}: {e}") from None
+        out[int(k)] = v
+    return out
+
+
+def _check_scene(gt, cam, info, scene_dir: Path) -> None:
+    """Checks every entry of a scene's three JSON files up front, so that a malformed one is named
+    by file and frame instead of failing later as a bare KeyError or reshape error."""
+    gt = _entries(gt, scene_dir / "scene_gt.json", "scene GT")
+    cam = _entries(cam, scene_dir / "scene_camera.json", "scene camera")
+    info = _entries(info, scene_dir / "scene_gt_info.json", "scene GT info")
     for f, insts in gt.items():
         if not isinstance(insts, list):
             insts = [insts]  # fails below, named as the frame's first instance
         for k, g in enumerate(insts):
             try:
                 int(g["obj_id"])
-                np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
-                np.asarray(g["cam_t_m2c"], np.float64).reshape(3)
+                _numbers(g["cam_R_m2c"], 9)
+                _numbers(g["cam_t_m2c"], 3)
             except (KeyError, TypeError, ValueError) as e:
                 raise ValueError(
                     f"{scene_dir / 'scene_gt.json'}: frame {f}, instance {k} needs obj_id, cam_R_m2c (9 numbers) "
                     f"and cam_t_m2c (3 numbers): {type(e).__name__}: {e}"
                 ) from None
-        if f in info and len(info[f]) < len(insts):
-            raise ValueError(f"{scene_dir / 'scene_gt_info.json'}: frame {f} lists {len(info[f])} instances, "
-                             f"scene_gt.json {len(insts)}")
+        if f in info:
+            where = f"{scene_dir / 'scene_gt_info.json'}: frame {f}"
+            if not isinstance(info[f], list) or len(info[f]) < len(insts):
+                n = len(info[f]) if isinstance(info[f], list) else "no list of"
+                raise ValueError(f"{where} lists {n} instances, scene_gt.json {len(insts)}")
+            for k, e in enumerate(info[f]):
+                try:
+                    if not isinstance(e, dict):
+                        raise TypeError(f"an instance's entry is an object, got {type(e).__name__}")
+                    if "visib_fract" in e:
+                        _numbers(e["visib_fract"], 1)
+                    for key in ("bbox_visib", "bbox_obj"):
+                        if e.get(key) is not None:
+                            _numbers(e[key], 4)
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"{where}, instance {k}: {err}") from None
+        c = cam.get(f)
+        if c is not None:
+            try:
+                if not isinstance(c, dict):
+                    raise TypeError(f"a frame's camera is an object, got {type(c).__name__}")
+                if "cam_K" in c:
+                    _numbers(c["cam_K"], 9)
+                if "depth_scale" in c:
+                    _numbers(c["depth_scale"], 1)
+            except (TypeError, ValueError) as err:
+                raise ValueError(f"{scene_dir / 'scene_camera.json'}: frame {f}: {err}") from None
 
 
 class BopObjects:
@@ -90,10 +163,8 @@ class BopObjects:
         self.models_dir = self.root / models
         if not self.models_dir.is_dir():
             raise FileNotFoundError(f"data.root: no models folder in the BOP root: {self.models_dir}")
-        info = read_json(self.models_dir / "models_info.json", "models info")
-        if not isinstance(info, dict) or not info:
-            raise ValueError(f"BOP models info {self.models_dir / 'models_info.json'} lists no objects")
-        self.models_info = {int(k): v for k, v in info.items()}
+        path = self.models_dir / "models_info.json"
+        self.models_info = _check_models_info(read_json(path, "models info"), path)
         if not 0.0 <= min_visib <= 1.0:
             raise ValueError(f"data.min_visib must be in [0, 1], got {min_visib}")
         self.split, self.min_visib = split, float(min_visib)
@@ -137,7 +208,7 @@ class BopObjects:
             info = {}
         if not isinstance(gt, dict) or not gt:
             raise ValueError(f"BOP scene GT {d / 'scene_gt.json'} is empty: no posed frames")
-        _check_gt(gt, info, d)
+        _check_scene(gt, cam, info, d)
         return gt, cam, info
 
     def _image_path(self, scene: int, frame: int, kind: str) -> Path | None:
