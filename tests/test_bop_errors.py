@@ -120,3 +120,18 @@ def test_a_frames_estimates_are_matched_greedily_by_score():
     assert pe.rows[2] == (np.inf, np.inf, np.inf)
     pe.add_frame(targets[:1], [], K, 640)  # no detection: missed
     assert len(pe.rows) == 4 and pe.rows[3][0] == np.inf
+
+
+def test_results_file_names_parse_back_as_bop_reads_them():
+    from tripose.data.bop import results_filename
+
+    def bop_parse(name: str) -> tuple[str, str, str, str | None]:  # bop_toolkit's documented rule
+        info = name.split(".")[0].split("_")
+        ds = info[1].split("-")
+        return info[0], ds[0], ds[1], ds[2] if len(ds) > 2 else None
+
+    assert results_filename("tripose", "lmo", "test") == "tripose_lmo-test.csv"
+    assert bop_parse(results_filename("tripose", "tless", "test_primesense")) == ("tripose", "tless", "test", "primesense")
+    assert bop_parse(results_filename("tri_pose", "lm-o_sub", "val")) == ("tripose", "lmosub", "val", None)
+    with pytest.raises(ValueError, match="empty dataset name"):
+        results_filename("tripose", "_-", "test")

@@ -133,7 +133,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     Returns:
         ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
     """
-    from tripose.data.bop import BopObjects, bop_results_csv
+    from tripose.data.bop import BopObjects, bop_results_csv, results_filename
     from tripose.data.detections import read_detections
     from tripose.metrics.bop_errors import PoseErrors
     from tripose.predictor import Predictor
@@ -178,7 +178,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
                 errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
         else:
             errors.add_frame(gts, estimates, K, rgb.shape[1])
-    path = out_dir / f"tripose_{Path(str(cfg.data.root)).name}-{cfg.data.split}.csv"
+    path = out_dir / results_filename("tripose", Path(str(cfg.data.root)).name, str(cfg.data.split))
     write_text_atomic(path, bop_results_csv(rows))
     log.info(f"BOP results ({len(rows)} estimates): {path}")
     return {"export/bop_rows": float(len(rows)), **errors.scores("test/bop")}

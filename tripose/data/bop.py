@@ -424,6 +424,19 @@ def _read_targets(path: Path) -> set[tuple[int, int, int]]:
     return out
 
 
+def results_filename(method: str, dataset: str, split: str) -> str:
+    """BOP's results file name, ``{method}_{dataset}-{split}[-{split_type}].csv``, which its
+    evaluation parses back by splitting at ``_`` and then ``-``: a split folder such as
+    ``test_primesense`` (T-LESS) becomes ``test-primesense``, and ``_`` / ``-`` are dropped from
+    the method and dataset names."""
+    clean = {k: v.replace("_", "").replace("-", "") for k, v in (("method", method), ("dataset", dataset))}
+    for k, v in clean.items():
+        if not v:
+            raise ValueError(f"BOP results file: empty {k} name (from {method!r}, {dataset!r})")
+    base, _, split_type = split.partition("_")
+    return f"{clean['method']}_{clean['dataset']}-{base}" + (f"-{split_type.replace('_', '')}" if split_type else "") + ".csv"
+
+
 def bop_results_csv(rows: list[dict]) -> str:
     """BOP19 results CSV (``scene_id,im_id,obj_id,score,R,t,time``): R row-major, t in mm, time
     per image in seconds (the same value on every row of an image, -1 when unknown)."""
