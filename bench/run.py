@@ -11,6 +11,7 @@ import torch
 
 from bench import (
     batch_generation,
+    detection_real,
     memory,
     patches,
     predictor,
@@ -113,6 +114,10 @@ def main() -> None:
     pbest = max(pr["batched_patches_per_s"], pr["batched_patches_per_s_bf16"])
     sections += ["## Predictor", f"Target: >= 2,000 patches/s batched. Measured {pbest:,.0f}: {_verdict(pbest >= 2000)}.",
                  predictor.report(pr)]
+    dr = detection_real.main()
+    results["detection_real"] = dr
+    sections += ["### One detection on real LM-O frames",
+                 f"Target: <= {detection_real.TARGET_MS} ms median per detection (issue 17).", detection_real.report(dr)]
     # --- time to accuracy -------------------------------------------------------------------
     ta = time_to_accuracy.main()
     results["time_to_accuracy"] = ta

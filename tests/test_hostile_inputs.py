@@ -106,7 +106,7 @@ BOP_BREAKAGES = [
     ("model_file_missing", FileNotFoundError, r"mesh file not found: .*obj_000002\.ply"),
     ("gt_lists_empty", ValueError, r"no ground-truth instances in .*test \(every scene_gt\.json is empty\)"),
     ("gt_without_rotation", ValueError, r"scene_gt\.json: frame 0, instance 0 needs obj_id, cam_R_m2c .*KeyError"),
-    ("gt_rotation_of_8_numbers", ValueError, r"scene_gt\.json: frame 1, instance 0 needs .*cannot reshape"),
+    ("gt_rotation_of_8_numbers", ValueError, r"scene_gt\.json: frame 1, instance 0 needs .*ValueError: .* is not 9 finite numbers"),
     ("gt_info_shorter_than_gt", ValueError, r"scene_gt_info\.json: frame 0 lists 0 instances, scene_gt\.json 1"),
     ("min_visib_without_gt_info", FileNotFoundError, r"data\.min_visib=0\.5 needs visibilities, but .*scene_gt_info\.json is missing"),
     ("min_visib_out_of_range", ValueError, r"data\.min_visib must be in \[0, 1\], got 1\.5"),

@@ -1,0 +1,96 @@
+"""One detection end to end on real LM-O frames: the colour-only Predictor (box crops) on the GT
+boxes of ``$TRIPOSE_DATA/lmo`` (or ``../shared/data/lmo``), model already loaded.
+
+Issue 17's target: <= 6.5 ms median per detection (100x faster than OpenCV LINE-2D's ~650 ms per
+query over the same templates). The set-up is the LM-O colour preset's: ``model=wide``, 64 px
+box crops, 8 objects x 623 templates = 4,984, bf16 autocast as the CPU trainer runs; the network
+is untrained and the templates are random patches (the time does not depend on the weights or on
+what the templates show). Two figures: each detection alone (one ``predict`` call per box) and a
+frame's detections in one call, per detection.
+
+``python -m bench.detection_real``
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from bench.batch_generation import fake_set
+from tripose.data.bop import BopObjects
+from tripose.data.patches import InputFormat
+from tripose.models.convnet import ConvNet
+from tripose.predictor import Predictor
+from tripose.runtime import keep_freed_memory
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_MS = 6.5
+
+
+def lmo_root() -> Path | None:
+    for p in (Path(os.environ["TRIPOSE_DATA"]) / "lmo" if "TRIPOSE_DATA" in os.environ else None, ROOT.parent / "shared" / "data" / "lmo"):
+        if p is not None and (p / "models").is_dir():
+            return p
+    return None
+
+
+def main(max_frames: int = 100) -> dict:
+    root = lmo_root()
+    if root is None:
+        return {"skipped": "no LM-O root ($TRIPOSE_DATA/lmo or ../shared/data/lmo)"}
+    keep_freed_memory()
+    torch.manual_seed(0)
+    src = BopObjects(root, min_visib=0.7)
+    frames: dict[tuple[int, int], list[list[float]]] = {}
+    for s, f, k, *_ in src._kept():
+        frames.setdefault((s, f), []).append(src.instance_box(s, f, k))
+    frames = dict(sorted(frames.items())[:max_frames])
+    n_obj, size = len(src.obj_ids), 64
+    db = fake_set(n_obj * 623, n_obj, size, 0)
+    db.centre = torch.tensor([0.0, 0.0, 1.0]).repeat(len(db), 1)
+    db.focal = torch.full((len(db),), size * 572.4 / (1.2 * 70))
+    net = ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128))
+    p = Predictor(net, InputFormat(("rgb",), "fixed", 0.25), db, src.names, size, k=5, bf16=True, crop="box",
+                  device="cpu")
+    images = {key: src.read_frame(*key) for key in frames}  # I/O is not the Predictor's time
+    one, batched = [], []
+    for key, boxes in frames.items():
+        rgb, _, K, _ = images[key]
+        p.predict(rgb, K, bbox=boxes[0])  # warm (first call of a shape)
+        for b in boxes:
+            t0 = time.perf_counter()
+            p.predict(rgb, K, bbox=b)
+            one.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        p.predict(rgb, K, bbox=boxes)
+        batched.append((time.perf_counter() - t0) / len(boxes))
+    ms = 1e3 * np.asarray(one)
+    per = 1e3 * np.asarray(batched)
+    return {
+        "detections": len(ms), "frames": len(frames), "templates": len(db),
+        "one_median_ms": float(np.median(ms)), "one_p90_ms": float(np.percentile(ms, 90)),
+        "frame_batched_median_ms": float(np.median(per)), "frame_batched_p90_ms": float(np.percentile(per, 90)),
+    }
+
+
+def report(r: dict) -> str:
+    if "skipped" in r:
+        return f"skipped: {r['skipped']}"
+    verdict = "met" if r["one_median_ms"] <= TARGET_MS else "NOT met"
+    return "\n".join([
+        f"{r['detections']} GT boxes (visib >= 0.7) in {r['frames']} real LM-O frames, {r['templates']:,} templates, "
+        "model=wide, box crops, bf16:",
+        "",
+        "| measure | median ms | p90 ms | target | verdict |", "|---|---|---|---|---|",
+        f"| one detection per call (crop, network, search, translation) | {r['one_median_ms']:.2f} | {r['one_p90_ms']:.2f} "
+        f"| <= {TARGET_MS} ms median | {verdict} |",
+        f"| a frame's detections in one call, per detection | {r['frame_batched_median_ms']:.2f} | "
+        f"{r['frame_batched_p90_ms']:.2f} | - | - |",
+    ])
+
+
+if __name__ == "__main__":
+    print(report(main()))
