@@ -340,21 +340,18 @@ class Predictor:
         return [self._prediction(m, Rc, X) for _, m, Rc, X in answers]
 
     def _prediction(self, m: Matches, Rc: np.ndarray, X: np.ndarray) -> Prediction:
-        def in_image(q: torch.Tensor) -> tuple[list[float], np.ndarray]:
-            R = Rc.T @ quaternion_to_matrix(q.double().numpy())
-            return matrix_to_quaternion(R).tolist(), R
-
-        q, R = in_image(m.q[0])
         obj = int(m.obj[0])
-        alts, seen = [], {(obj, int(m.best[0]))}
-        for j in range(m.neighbours.shape[1]):  # from 0: a vote may have passed over the nearest
-            t_idx = int(m.neighbours[0, j])
-            if t_idx < 0 or (int(self.db.obj[t_idx]), t_idx) in seen:
-                continue
-            qa, _ = in_image(self.db.q[t_idx])
-            o = int(self.db.obj[t_idx])
-            alts.append({"obj": o, "name": self.names[o], "quaternion": qa, "distance": float(m.distances[0, j])})
-        return Prediction(obj=obj, name=self.names[obj], quaternion=q, R=R.tolist(), t=[float(c) for c in X],
+        neighbours = m.neighbours[0].tolist()
+        # From 0: a vote may have passed over the nearest; the answer's own template is not repeated.
+        alt = [j for j, t in enumerate(neighbours) if t >= 0 and t != int(m.best[0])]
+        # The answer's and the alternatives' rotations turned back from the patch camera, in one go.
+        qs = torch.cat([m.q[:1], self.db.q[[neighbours[j] for j in alt]]]).double().numpy()
+        Rs = np.einsum("ji,njk->nik", Rc, quaternion_to_matrix(qs))  # Rc^T R per row
+        quats = matrix_to_quaternion(Rs).tolist()
+        objs = self.db.obj[[neighbours[j] for j in alt]].tolist()
+        alts = [{"obj": o, "name": self.names[o], "quaternion": qa, "distance": float(m.distances[0, j])}
+                for o, qa, j in zip(objs, quats[1:], alt)]
+        return Prediction(obj=obj, name=self.names[obj], quaternion=quats[0], R=Rs[0].tolist(), t=[float(c) for c in X],
                           distance=float(m.distance[0]), alternatives=alts)
 
 
