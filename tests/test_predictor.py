@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -148,3 +149,31 @@ def test_cli_prints_json(runs, tmp_path):
     assert res["obj"] == obj and len(res["quaternion"]) == 4 and len(res["t"]) == 3
     bad = subprocess.run([*cmd[:-1], "bbox=[650,470,50,50]"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "no pixel inside" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_cli_takes_an_images_boxes_from_a_detections_file(runs, tmp_path):
+    rgbd, _, cache = runs
+    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, obj, _, _ = _scene(p, 3)
+    cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
+    dets = [{"scene_id": 1, "image_id": 7, "category_id": 3, "bbox": list(bbox), "score": 0.75},
+            {"scene_id": 1, "image_id": 8, "category_id": 2, "bbox": [1, 1, 5, 5], "score": 0.5},
+            {"scene_id": 2, "image_id": 8, "category_id": 2, "bbox": [1, 1, 5, 5], "score": 0.5}]
+    (tmp_path / "dets.json").write_text(json.dumps(dets))
+    K = LINEMOD_K
+    cmd = [sys.executable, "-m", "tripose.predict", f"run_dir={rgbd}", f"image={tmp_path / 'rgb.png'}",
+           f"depth={tmp_path / 'depth.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]",
+           f"detections={tmp_path / 'dets.json'}"]
+    out = subprocess.run([*cmd, "image_id=7"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout)
+    assert len(res) == 1 and res[0]["detector"] == {"score": 0.75, "category_id": 3}
+    one = p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth)
+    # The PNG holds whole millimetres of depth: the surface, and so t, moves by up to about 1 mm.
+    assert res[0]["obj"] == one.obj and np.allclose(res[0]["t"], one.t, atol=2e-3)
+    cases = ((["image_id=8"], "image_id=8 is in scenes \\[1, 2\\]"), (["image_id=9"], "has no detection of image 9"),
+             ([], "needs image_id"), (["image_id=7", f"bbox={bbox}"], "not both"))
+    for extra, message in cases:
+        bad = subprocess.run([*cmd, *extra], cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert bad.returncode != 0 and re.search(message, bad.stderr) and "Traceback" not in bad.stderr, bad.stderr

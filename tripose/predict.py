@@ -19,15 +19,20 @@ import cv2
 import numpy as np
 import yaml
 
-KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device")
+KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
+        "detections", "image_id", "scene_id")
 USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
                       bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]
                       [device=auto|cpu|cuda]
+       tripose-predict ... detections=<BOP detections.json> image_id=<n> [scene_id=<n>]   (instead of bbox)
        (or python -m tripose.predict ...)
 
 The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
 bbox and center may be lists of them (bbox=[[...],[...]]): a frame's detections in one call.
 A box running past the image border is clipped to it. camera is a BOP camera.json.
+detections takes the boxes of one image (image_id, and scene_id where image ids repeat across
+scenes) from a BOP default-detection file; each answer then carries the detector's score and
+category_id.
 Example: tripose-predict run_dir=outputs/lmo_colour/runs/<time> image=000003.png \\
            camera=lmo/camera.json bbox=[287,149,48,59]"""
 
@@ -46,14 +51,19 @@ def parse(argv: list[str]) -> dict:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
-        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device") else v
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device", "detections") else v
     for req in ("run_dir", "image"):
         if req not in out:
             raise SystemExit(f"tripose.predict: {req}=... is required")
     if "K" not in out and "camera" not in out:
         raise SystemExit("tripose.predict: give the intrinsics, K=[fx,fy,cx,cy] or camera=<BOP camera.json>")
-    if "bbox" not in out and "center" not in out:
-        raise SystemExit("tripose.predict: give bbox=[x,y,w,h] (or center=[u,v] with a depth image)")
+    if "detections" in out:
+        if "bbox" in out or "center" in out:
+            raise SystemExit("tripose.predict: give the boxes as bbox=... or detections=<file>, not both")
+        if not isinstance(out.get("image_id"), int):
+            raise SystemExit("tripose.predict: detections=<file> needs image_id=<n> (and scene_id=<n> where image ids repeat)")
+    elif "bbox" not in out and "center" not in out:
+        raise SystemExit("tripose.predict: give bbox=[x,y,w,h] (or center=[u,v] with a depth image, or detections=<file>)")
     return out
 
 
@@ -73,7 +83,8 @@ def intrinsics(args: dict) -> tuple[np.ndarray, float]:
             K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]], np.float64)
             scale = float(cam.get("depth_scale", 1.0)) * 0.001  # BOP: depth unit in mm
         except KeyError as e:
-            raise SystemExit(f"tripose.predict: camera {args['camera']} lacks {e} (a BOP camera.json holds fx, fy, cx, cy)") from None
+            raise SystemExit(f"tripose.predict: camera {args['camera']} lacks {e} "
+                             "(a BOP camera.json holds fx, fy, cx, cy)") from None
         except (OSError, ValueError) as e:
             raise SystemExit(f"tripose.predict: cannot read camera {args['camera']}: {e}") from None
     if "K" in args:
@@ -84,8 +95,32 @@ def intrinsics(args: dict) -> tuple[np.ndarray, float]:
     return K, float(args.get("depth_scale", scale))
 
 
+def detection_boxes(args: dict) -> tuple[list[list[float]], list[dict]]:
+    """The boxes of ``image_id`` (and ``scene_id``) in the ``detections`` file, with each one's
+    detector fields for the answer."""
+    from tripose.data.detections import read_detections
+
+    try:
+        dets = read_detections(args["detections"])
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"tripose.predict: {e}") from None
+    im, scene = args["image_id"], args.get("scene_id")
+    found = {k: v for k, v in dets.items() if k[1] == im and (scene is None or k[0] == scene)}
+    if len(found) > 1:
+        raise SystemExit(f"tripose.predict: image_id={im} is in scenes {sorted(k[0] for k in found)} of "
+                         f"{args['detections']}: give scene_id=<n>")
+    if not found:
+        where = f"scene {scene} image {im}" if scene is not None else f"image {im}"
+        raise SystemExit(f"tripose.predict: {args['detections']} has no detection of {where}")
+    ds = next(iter(found.values()))
+    return [list(d.bbox) for d in ds], [{"score": d.score, "category_id": d.obj_id} for d in ds]
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     args = parse(sys.argv[1:] if argv is None else argv)
+    extra = None
+    if "detections" in args:
+        args["bbox"], extra = detection_boxes(args)
     K, scale = intrinsics(args)
     rgb = cv2.cvtColor(read_image(args["image"], "image", cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
     depth = None
@@ -105,6 +140,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
     res = [_rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
+    if extra is not None:  # the detector's own fields beside tripose's answer
+        res = [{**r, "detector": e} for r, e in zip(res, extra)]
     print(json.dumps(res if isinstance(out, list) else res[0]))
     return res
 
