@@ -132,7 +132,9 @@ def test_bad_inputs_name_the_problem(runs):
         c.predict(view.rgb, LINEMOD_K, center=[320, 240])
 
 
-def test_cli_prints_json(runs, tmp_path):
+def _cli_frame(runs, tmp_path):
+    """A rendered RGB-D frame written as PNGs, and the ``tripose.predict`` command line for it
+    (without its boxes); also the Predictor, the scene's box and its object."""
     rgbd, _, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
     view, bbox, obj, _, _ = _scene(p, 3)
@@ -140,7 +142,13 @@ def test_cli_prints_json(runs, tmp_path):
     cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
     K = LINEMOD_K
     cmd = [sys.executable, "-m", "tripose.predict", f"run_dir={rgbd}", f"image={tmp_path / 'rgb.png'}",
-           f"depth={tmp_path / 'depth.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]", f"bbox={bbox}"]
+           f"depth={tmp_path / 'depth.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]"]
+    return p, view, bbox, obj, cmd
+
+
+def test_cli_prints_json(runs, tmp_path):
+    _, _, bbox, obj, cmd = _cli_frame(runs, tmp_path)
+    cmd = [*cmd, f"bbox={bbox}"]
     # The run's cache lives elsewhere: point the composed config at it through the environment-free
     # route, a run-dir override file is not needed since templates are re-rendered if missing.
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -152,19 +160,12 @@ def test_cli_prints_json(runs, tmp_path):
 
 
 def test_cli_takes_an_images_boxes_from_a_detections_file(runs, tmp_path):
-    rgbd, _, cache = runs
-    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
-    view, bbox, obj, _, _ = _scene(p, 3)
-    cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
-    cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
+    p, view, bbox, _, cmd = _cli_frame(runs, tmp_path)
     dets = [{"scene_id": 1, "image_id": 7, "category_id": 3, "bbox": list(bbox), "score": 0.75},
             {"scene_id": 1, "image_id": 8, "category_id": 2, "bbox": [1, 1, 5, 5], "score": 0.5},
             {"scene_id": 2, "image_id": 8, "category_id": 2, "bbox": [1, 1, 5, 5], "score": 0.5}]
     (tmp_path / "dets.json").write_text(json.dumps(dets))
-    K = LINEMOD_K
-    cmd = [sys.executable, "-m", "tripose.predict", f"run_dir={rgbd}", f"image={tmp_path / 'rgb.png'}",
-           f"depth={tmp_path / 'depth.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]",
-           f"detections={tmp_path / 'dets.json'}"]
+    cmd = [*cmd, f"detections={tmp_path / 'dets.json'}"]
     out = subprocess.run([*cmd, "image_id=7"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout)
