@@ -302,9 +302,8 @@ class BopObjects:
                             continue
                     elif vis < self.min_visib:
                         continue
-                    R = np.asarray(g["cam_R_m2c"], np.float64).reshape(3, 3)
-                    t = np.asarray(g["cam_t_m2c"], np.float64) * MM
-                    out.append((s, int(f), k, index[o], R, t, float(vis)))
+                    _, R, t_mm = self.gt_pose(s, int(f), k)
+                    out.append((s, int(f), k, index[o], R, t_mm * MM, float(vis)))
         if not out:
             which = (f"is a target of {self.targets_path}" if self._targets is not None
                      else f"has visib_fract >= data.min_visib={self.min_visib}")
