@@ -25,7 +25,7 @@ from tripose.data.sets import SampleSet
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
-from tripose.runtime import keep_freed_memory
+from tripose.run.runtime import keep_freed_memory
 
 
 def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
@@ -60,7 +60,7 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     net = DescriptorNet(sum({"rgb": 3, "depth": 1, "normals": 3}[c] for c in channels), 32, 64)
     loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
-    dt = torch.bfloat16  # the CPU trainer's bf16-mixed batches (tripose.train.input_dtype)
+    dt = torch.bfloat16  # the CPU trainer's bf16-mixed batches (tripose.run.builders.input_dtype)
     probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1, input_dtype=dt)
     x = probe.make_batch()
 

@@ -24,7 +24,7 @@ from tripose.data.bop import BopObjects
 from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet
 from tripose.predictor import Predictor
-from tripose.runtime import keep_freed_memory
+from tripose.run.runtime import keep_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_MS = 6.5

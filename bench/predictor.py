@@ -16,7 +16,7 @@ from tripose.data.patches import InputFormat
 from tripose.geometry.camera import LINEMOD_K
 from tripose.models.descriptor import DescriptorNet
 from tripose.predictor import Predictor
-from tripose.runtime import keep_freed_memory
+from tripose.run.runtime import keep_freed_memory
 
 
 def main(batch: int = 1024, repeats: int = 10) -> dict:

@@ -20,7 +20,7 @@ from bench import (
     time_to_accuracy,
     training,
 )
-from tripose.io import write_text_atomic
+from tripose.data.atomic import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -140,7 +140,7 @@ def main() -> None:
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
         ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "
-         f"as training does, `tripose/runtime.py`). Machine: {results['machine']}.", *sections]
+         f"as training does, `tripose/run/runtime.py`). Machine: {results['machine']}.", *sections]
     )
     write_text_atomic(ROOT / "docs" / "benchmarks.md", doc + "\n")
     print(doc)

@@ -21,7 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from tripose.plots import curves, save_png
+from tripose.analysis.plots import curves, save_png
 from tripose.report import read_history
 
 ROOT = Path(__file__).resolve().parents[1]

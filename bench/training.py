@@ -27,8 +27,8 @@ from tripose.data.triplets import TripletSampler
 from tripose.lit.module import TriposeModule
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
-from tripose.runtime import keep_freed_memory
-from tripose.train import input_dtype
+from tripose.run.builders import input_dtype
+from tripose.run.runtime import keep_freed_memory
 
 
 class _Fixed(IterableDataset):

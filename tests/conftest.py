@@ -24,7 +24,7 @@ def compose(overrides: list[str] | None = None, output_dir: str | Path = "/tmp/t
     from hydra import initialize_config_dir
     from omegaconf import OmegaConf, open_dict
 
-    import tripose.config  # noqa: F401  (registers the resolvers)
+    import tripose.run.config  # noqa: F401  (registers the resolvers)
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = hcompose(config_name="train", overrides=overrides or [], return_hydra_config=True)

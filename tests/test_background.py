@@ -6,7 +6,15 @@ import torch
 from kornia.augmentation import AugmentationBase2D
 
 from tripose.augment.background import (
-    FractalNoise, NoBackground, Shapes, SmoothColour, WhiteNoise, gradient_noise, make_background, pack, unpack,
+    FractalNoise,
+    NoBackground,
+    Shapes,
+    SmoothColour,
+    WhiteNoise,
+    gradient_noise,
+    make_background,
+    pack,
+    unpack,
 )
 
 NOISES = [WhiteNoise, FractalNoise, Shapes, SmoothColour]

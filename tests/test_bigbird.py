@@ -13,7 +13,13 @@ from tripose.data.sets import PatchSpec, render_patches
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
 
-from .bigbird_fixture import IR_FROM_RGB, K_DEPTH, K_RGB, camera_from_table, write_bigbird
+from .bigbird_fixture import (
+    IR_FROM_RGB,
+    K_DEPTH,
+    K_RGB,
+    camera_from_table,
+    write_bigbird,
+)
 from .conftest import run_tiny
 
 CUBE, SIZE = 0.3, 64

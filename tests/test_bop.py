@@ -14,7 +14,11 @@ import torch
 from tripose.data.bop import BopObjects
 from tripose.data.sets import PatchSpec, render_patches, split_real
 from tripose.geometry.camera import ray_to_axis_rotation
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle_np, quaternion_to_matrix
+from tripose.geometry.quaternion import (
+    matrix_to_quaternion,
+    quaternion_angle_np,
+    quaternion_to_matrix,
+)
 
 from .bop_fixture import write_bop
 from .conftest import SHARED_DATA, run_tiny

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hydra.errors import InstantiationException
 
-from tripose.config import ConfigError
 from tripose.data.bop import BopObjects
+from tripose.run.config import ConfigError
 
 from .bop_fixture import write_bop
 from .conftest import TINY_REAL, compose
@@ -56,7 +56,7 @@ def test_two_instances_of_one_object_have_their_own_boxes(bop_root, tmp_path):
 
 
 def test_bop_protocol_tests_the_targets_and_trains_on_the_train_split(bop_root, tmp_path):
-    from tripose.train import build_datamodule
+    from tripose.run.builders import build_datamodule
 
     cfg = compose(["data=bop", f"data.root={bop_root}", "data.train_split=train", "data.min_visib=0.5",
                    "data.train_min_visib=0.5", f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL])
@@ -77,8 +77,8 @@ def test_bop_protocol_tests_the_targets_and_trains_on_the_train_split(bop_root, 
 
 
 def test_bop_protocol_bad_settings(bop_root, tmp_path):
-    from tripose.config import validate
-    from tripose.train import build_datamodule
+    from tripose.run.builders import build_datamodule
+    from tripose.run.config import validate
 
     # Errors of the objects' constructor come wrapped by Hydra's instantiate, message kept.
     base = ["data=bop", f"data.root={bop_root}", f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL]

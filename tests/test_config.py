@@ -1,11 +1,10 @@
 from __future__ import annotations
 
-
 import pytest
 from hydra.utils import instantiate
 
 from tests.conftest import ROOT, compose
-from tripose.config import ConfigError, validate
+from tripose.run.config import ConfigError, validate
 
 GROUPS = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in (ROOT / "conf").iterdir() if p.is_dir()}
 EXPERIMENTS = GROUPS.pop("experiment")
@@ -85,7 +84,7 @@ def test_bad_value_fails_before_rendering(tmp_path):
     ("data.p_real_background=2", "data.p_real_background"),
 ])
 def test_real_data_keys_checked(override, key):
-    from tripose.config import ConfigError, validate
+    from tripose.run.config import ConfigError, validate
 
     cfg = compose(["data=linemod", "data.root=/nowhere", override])
     with pytest.raises(ConfigError, match=key):

@@ -171,7 +171,7 @@ def test_bop_box_crop_without_a_box_names_file_and_frame(bop, tmp_path):
 
 
 def test_unknown_crop_is_refused_with_the_choices():
-    from tripose.config import ConfigError, validate
+    from tripose.run.config import ConfigError, validate
 
     with pytest.raises(ConfigError, match=r"data.crop must be one of \['auto', 'centre', 'box'\], got 'tight'"):
         validate(compose(["data.crop=tight"]))
@@ -186,7 +186,7 @@ def test_a_run_keeps_its_crop_mode_on_other_data(tmp_path):
     when another data group replaces the saved data subtree; an explicit data.crop wins."""
     from omegaconf import OmegaConf
 
-    from tripose.run_dir import compose_run
+    from tripose.run.folders import compose_run
 
     old = compose(["patch.channels=[rgb]"], output_dir=tmp_path)
     OmegaConf.set_struct(old, False)

@@ -6,7 +6,7 @@ import torch
 
 from tripose.augment.inplane import rotate_pose
 from tripose.data.cache import cache_key, load_or_build
-from tripose.data.sets import PatchSpec, EvalSpec, ViewSpec, build_sets
+from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
 from tripose.data.toy import ToyObjects, toy_mesh
 from tripose.data.triplets import TripletSampler, nearest_templates
 from tripose.geometry.quaternion import quaternion_angle
@@ -181,7 +181,7 @@ def test_bfloat16_batches_are_the_float32_batches_rounded(tiny_sets, channels):
     from tripose.augment.inplane import InplaneJitter
     from tripose.data.datamodule import TripletBatches
     from tripose.data.patches import InputFormat
-    from tripose.train import input_dtype
+    from tripose.run.builders import input_dtype
 
     sets = tiny_sets[0]
     fmt = InputFormat(channels, "fixed", 0.4)

@@ -11,7 +11,7 @@ import pytest
 
 from tests.conftest import ROOT, SHARED_DATA, TINY_REAL
 from tripose.evaluate import main as evaluate_main
-from tripose.run_dir import RunDirError, compose_run, merge_overrides
+from tripose.run.folders import RunDirError, compose_run, merge_overrides
 
 TINY_TOY = ["data.num_objects=2", "data.test_per_object=6", *TINY_REAL]
 

@@ -6,9 +6,24 @@ import numpy as np
 import pytest
 import torch
 
-from tripose.geometry.camera import crop_intrinsics, inplane_rotation, look_at_rotation, project
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle, quaternion_angle_np, quaternion_to_matrix
-from tripose.geometry.sampling import hemisphere_viewpoints, icosphere_vertices, inplane_angles, random_hemisphere_viewpoints
+from tripose.geometry.camera import (
+    crop_intrinsics,
+    inplane_rotation,
+    look_at_rotation,
+    project,
+)
+from tripose.geometry.quaternion import (
+    matrix_to_quaternion,
+    quaternion_angle,
+    quaternion_angle_np,
+    quaternion_to_matrix,
+)
+from tripose.geometry.sampling import (
+    hemisphere_viewpoints,
+    icosphere_vertices,
+    inplane_angles,
+    random_hemisphere_viewpoints,
+)
 
 
 def test_icosphere_counts():

@@ -14,9 +14,9 @@ import torch
 import trimesh
 from hydra.utils import instantiate
 
-from tripose.config import ConfigError, validate
 from tripose.data.bop import BopObjects
-from tripose.overrides import check_overrides, exit_on_bad_overrides
+from tripose.run.config import ConfigError, validate
+from tripose.run.overrides import check_overrides, exit_on_bad_overrides
 
 from .bop_fixture import write_bop
 from .conftest import compose
@@ -370,7 +370,7 @@ def _save_net(path: Path, overrides: list[str], extra: dict | None = None, prefi
     ids=["other_model", "other_patch_size", "other_channels", "not_lightning", "no_net_keys", "pickled_code", "empty_file"],
 )
 def test_checkpoints_that_do_not_fit(tmp_path, make, match):
-    from tripose.run_dir import RunDirError, load_network
+    from tripose.run.folders import RunDirError, load_network
 
     ckpt = make(tmp_path / "other.ckpt")
     with pytest.raises(RunDirError, match=match):
@@ -378,7 +378,7 @@ def test_checkpoints_that_do_not_fit(tmp_path, make, match):
 
 
 def test_bad_run_directory_files(tmp_path):
-    from tripose.run_dir import RunDirError, find_checkpoint, read_overrides
+    from tripose.run.folders import RunDirError, find_checkpoint, read_overrides
 
     run = tmp_path / "run"
     (run / ".hydra").mkdir(parents=True)

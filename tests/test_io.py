@@ -7,7 +7,7 @@ import stat
 
 import pytest
 
-from tripose.io import atomic_path, write_json_atomic
+from tripose.data.atomic import atomic_path, write_json_atomic
 
 
 def test_written_files_are_whole_and_readable_by_others(tmp_path):

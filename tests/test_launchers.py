@@ -22,7 +22,7 @@ def compose_hydra(overrides: list[str]):
     """conf/train.yaml with its hydra node, as a multirun would see it (nothing resolved yet)."""
     from hydra import compose, initialize_config_dir
 
-    import tripose.config  # noqa: F401  (registers the resolvers)
+    import tripose.run.config  # noqa: F401  (registers the resolvers)
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return compose(config_name="train", overrides=overrides, return_hydra_config=True)

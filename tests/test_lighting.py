@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets, grid_rotations, render_patches
+from tripose.data.sets import (
+    EvalSpec,
+    PatchSpec,
+    ViewSpec,
+    build_sets,
+    grid_rotations,
+    render_patches,
+)
 from tripose.data.toy import ToyObjects
 from tripose.render.lighting import LightSpec, sample_lights
 
@@ -86,7 +93,7 @@ def test_lit_sets_are_cached_under_their_own_key(tmp_path):
 
 
 def test_lighting_config_groups_compose():
-    from tripose.train import light_spec
+    from tripose.run.builders import light_spec
 
     assert light_spec(compose([])) is None
     spec = light_spec(compose(["lighting=sampled", "seed=7"]))

@@ -6,7 +6,12 @@ import pytest
 import torch
 
 from tripose.geometry.quaternion import quaternion_angle
-from tripose.losses.triplet import DynamicMargin, StaticMargin, TripletPairLoss, triplet_loss
+from tripose.losses.triplet import (
+    DynamicMargin,
+    StaticMargin,
+    TripletPairLoss,
+    triplet_loss,
+)
 
 
 def _naive(fa, fp, fk, qa, qk, oa, ok, kind, margin, scale, pair_weight):

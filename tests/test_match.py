@@ -102,7 +102,7 @@ def test_vote_takes_the_object_the_top_k_favour():
 
 def test_vote_needs_neighbours():
     from tests.conftest import compose
-    from tripose.config import ConfigError, validate
+    from tripose.run.config import ConfigError, validate
 
     with pytest.raises(ConfigError, match="retrieval.vote .* needs retrieval.k >= 2"):
         validate(compose(["retrieval.vote=true"]))

@@ -76,7 +76,7 @@ def test_bad_occlusion_settings_name_the_key(kw, match):
 
 def test_training_batches_get_occluders(tmp_path):
     from tests.conftest import compose
-    from tripose.train import build_datamodule
+    from tripose.run.builders import build_datamodule
 
     cfg = compose(["views.db_level=0", "views.train_level=1", "patch.size=32", "data.num_objects=2",
                    "augment.occlusion.p=1.0", "noise=none", "augment.inplane_deg=0", f"paths.cache_dir={tmp_path}"])

@@ -14,7 +14,7 @@ import torch
 
 from tests.conftest import ROOT, TINY_REAL, run_tiny
 from tests.test_evaluate import train_cli
-from tripose.run_dir import RunDirError
+from tripose.run.folders import RunDirError
 
 #: Long enough epochs (40 steps) to kill one in the middle; 4 epochs in about 15 s.
 RESUMABLE = [
@@ -95,7 +95,7 @@ def test_same_seed_same_metrics(tmp_path):
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     from tests.conftest import compose
-    from tripose.resume import resume_config
+    from tripose.run.resume import resume_config
 
     with pytest.raises(RunDirError, match="no such run directory"):
         resume_config(compose([f"resume={tmp_path / 'nope'}"]))

@@ -5,7 +5,13 @@ import pytest
 import torch
 import trimesh
 
-from tripose.data.patches import check_channels, extract, normalize_depth, standardize_rgb, to_input
+from tripose.data.patches import (
+    check_channels,
+    extract,
+    normalize_depth,
+    standardize_rgb,
+    to_input,
+)
 from tripose.geometry.camera import look_at_rotation
 from tripose.render.renderer import View
 

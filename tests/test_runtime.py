@@ -11,7 +11,7 @@ import pytest
 # freed memory the heap kept (mallinfo2's fordblks).
 _PROBE = """
 import ctypes, torch
-from tripose.runtime import keep_freed_memory
+from tripose.run.runtime import keep_freed_memory
 class Info(ctypes.Structure):
     _fields_ = [(n, ctypes.c_size_t) for n in
                 ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
@@ -43,7 +43,7 @@ def test_freed_batch_buffers_stay_in_the_heap_for_reuse():
 def test_device_names():
     import torch
 
-    from tripose.runtime import resolve_device
+    from tripose.run.runtime import resolve_device
 
     assert resolve_device("cpu") == torch.device("cpu")
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")

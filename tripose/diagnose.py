@@ -22,12 +22,18 @@ import torch
 from omegaconf import DictConfig
 
 from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
-from tripose.config import validate
+from tripose.analysis.plots import save_png
+from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.sets import render_views
-from tripose.io import write_json_atomic, write_text_atomic
-from tripose.plots import save_png
-from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
-from tripose.train import build_datamodule
+from tripose.run.builders import build_datamodule
+from tripose.run.config import validate
+from tripose.run.folders import (
+    cpu_bf16,
+    load_network,
+    open_run,
+    parse_run_args,
+    run_cli,
+)
 
 log = logging.getLogger(__name__)
 

@@ -24,18 +24,25 @@ import numpy as np
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
-from tripose.config import validate
+from tripose.analysis.plots import angle_error_histogram, confusion_matrix, save_png
+from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.datamodule import EvalBatches
-from tripose.io import write_json_atomic, write_text_atomic
 from tripose.metrics.pose import THRESHOLDS_DEG, retrieval_metrics
 from tripose.metrics.retrieval import AngularAccuracy
-from tripose.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import match
-from tripose.run_dir import cpu_bf16, load_network, open_run, parse_run_args, run_cli
-from tripose.runtime import keep_freed_memory, resolve_device
-from tripose.train import build_datamodule, format_table
+from tripose.run.builders import build_datamodule
+from tripose.run.config import validate
+from tripose.run.folders import (
+    cpu_bf16,
+    load_network,
+    open_run,
+    parse_run_args,
+    run_cli,
+)
+from tripose.run.outputs import format_table
+from tripose.run.runtime import keep_freed_memory, resolve_device
 
 log = logging.getLogger(__name__)
 

@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             raise SystemExit(f"tripose.predict: depth image {args['depth']} must have one channel, got {depth.shape}")
         depth = depth.astype(np.float32) * scale
     from tripose.predictor import Predictor
-    from tripose.run_dir import RunDirError
+    from tripose.run.folders import RunDirError
 
     try:
         with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone

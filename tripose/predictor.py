@@ -97,7 +97,7 @@ class Predictor:
         box_scale: a box crop's window side over the box's larger side (``patch.box_scale``).
         vote: the top-k vote for the object (``retrieval.vote``).
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
-            (:func:`tripose.runtime.resolve_device`); cutting and the search stay on the CPU.
+            (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
 
     def __init__(
@@ -105,7 +105,7 @@ class Predictor:
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
     ) -> None:
-        from tripose.runtime import resolve_device
+        from tripose.run.runtime import resolve_device
 
         check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
@@ -132,8 +132,13 @@ class Predictor:
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
                  refine: bool = False, device: str = "auto") -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders)."""
-        from tripose.run_dir import compose_run, cpu_bf16, find_checkpoint, load_network
-        from tripose.train import build_datamodule
+        from tripose.run.builders import build_datamodule
+        from tripose.run.folders import (
+            compose_run,
+            cpu_bf16,
+            find_checkpoint,
+            load_network,
+        )
 
         ckpt_path = find_checkpoint(run_dir, ckpt)
         cfg = compose_run(run_dir, list(overrides))

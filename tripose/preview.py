@@ -14,8 +14,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from tripose.analysis.patch_grids import triplet_grid
-from tripose.config import validate
-from tripose.io import atomic_path
+from tripose.data.atomic import atomic_path
+from tripose.run.config import validate
 
 
 def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
@@ -27,7 +27,7 @@ def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
 
 def run(cfg: DictConfig, batches: int = 3, count: int = 8) -> list[Path]:
     """Writes ``batches`` preview grids of ``count`` triplets; returns their paths."""
-    from tripose.train import build_datamodule
+    from tripose.run.builders import build_datamodule
 
     validate(cfg)
     dm = build_datamodule(cfg)

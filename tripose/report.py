@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from tripose.io import write_text_atomic
-from tripose.plots import curves, descriptor_scatter, save_png
+from tripose.analysis.plots import curves, descriptor_scatter, save_png
+from tripose.data.atomic import write_text_atomic
 
 COLUMNS = (("classification", "classification"), ("acc_10", "10°"), ("acc_20", "20°"), ("acc_40", "40°"),
            ("mean_angle_err", "mean err (°)"))

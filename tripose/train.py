@@ -2,131 +2,23 @@
 from __future__ import annotations
 
 import logging
-import math
 import time
 from pathlib import Path
 
 import hydra
 import lightning as L
-import numpy as np
-import torch
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from tripose.augment.inplane import InplaneJitter
-from tripose.augment.occlusion import Occlusion
-from tripose.config import ConfigError, validate
-from tripose.data.bop import BopObjects
-from tripose.data.crop import resolve_crop
-from tripose.data.datamodule import TriposeDataModule
-from tripose.data.patches import InputFormat
-from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
-from tripose.io import atomic_path, write_json_atomic
+from tripose.data.atomic import write_json_atomic
 from tripose.lit.callbacks import log_run_hparams
-from tripose.lit.module import TriposeModule
-from tripose.render.lighting import LightSpec
-from tripose.resume import resume_config
-from tripose.run_dir import RunDirError
-from tripose.runtime import keep_freed_memory
+from tripose.run.builders import build_datamodule, build_module, build_trainer
+from tripose.run.config import validate
+from tripose.run.folders import RunDirError
+from tripose.run.outputs import format_table, write_descriptors
+from tripose.run.resume import resume_config
+from tripose.run.runtime import keep_freed_memory
 
 log = logging.getLogger(__name__)
-
-
-def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
-    """The datamodule described by ``cfg.data``, ``cfg.views``, ``cfg.patch`` and ``cfg.noise``."""
-    d = cfg.data
-    fmt = InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube)
-    objects = instantiate(d.objects)
-    real_train = None
-    if d.get("train_split"):  # BOP's protocol: real training frames from their own split
-        if not isinstance(objects, BopObjects):
-            raise ConfigError(f"data.train_split needs a BOP source (data=bop or data=linemod), not data={d.name}")
-        real_train = instantiate(d.objects, split=d.train_split, obj_ids=list(objects.obj_ids), scenes=None,
-                                 targets=None, min_visib=d.get("train_min_visib", d.min_visib))
-    return TriposeDataModule(
-        objects=objects,
-        views=ViewSpec(**cfg.views),
-        patch=patch_spec(cfg, fmt),
-        val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
-        test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
-        fmt=fmt,
-        background=instantiate(cfg.noise),
-        inplane=InplaneJitter(cfg.augment.inplane_deg),
-        color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
-        batch_size=d.batch_size,
-        steps_per_epoch=d.steps_per_epoch,
-        p_same_object=d.p_same_object,
-        near_k=d.near_k,
-        p_near=d.p_near,
-        cache_dir=cfg.paths.cache_dir,
-        seed=cfg.seed,
-        real_train_fraction=d.get("real_train_fraction", 0.5),
-        p_real=d.get("p_real"),
-        p_real_background=d.get("p_real_background", 0.0),
-        render_workers=cfg.get("render_workers", 1),
-        input_dtype=input_dtype(cfg.trainer.get("precision")),
-        lighting=light_spec(cfg),
-        occlusion=occlusion(cfg),
-        real_train_source=real_train,
-    )
-
-
-def occlusion(cfg: DictConfig) -> Occlusion | None:
-    """``augment.occlusion`` when its ``p`` is above 0, else None."""
-    occ = cfg.augment.get("occlusion")
-    return instantiate(occ) if occ is not None and occ.get("p", 0) > 0 else None
-
-
-def light_spec(cfg: DictConfig) -> LightSpec | None:
-    """The ``lighting`` group as a :class:`LightSpec` (None when no set is lit); errors name the key."""
-    lg = cfg.get("lighting")
-    if lg is None or not lg.get("sets"):
-        return None
-    kw = {k: (tuple(v) if k in ("sets", "intensity", "ambient", "metallic", "roughness") else v) for k, v in lg.items()}
-    try:
-        return LightSpec(**kw)
-    except TypeError as e:
-        raise ConfigError(f"lighting: {e}") from None
-
-
-def patch_spec(cfg: DictConfig, fmt: InputFormat) -> PatchSpec:
-    """The patch geometry of ``cfg.patch`` with the crop mode of ``data.crop`` (``auto``: box
-    crops for colour-only channel sets, :func:`tripose.data.crop.resolve_crop`)."""
-    p = cfg.patch
-    return PatchSpec(size=p.size, cube=p.cube, render_scale=p.render_scale,
-                     crop=resolve_crop(str(cfg.data.get("crop", "auto")), fmt.needs_depth),
-                     box_scale=float(p.get("box_scale", 1.2)))
-
-
-def input_dtype(precision) -> torch.dtype:
-    """The training batches' dtype for ``trainer.precision``: bfloat16 for the bf16 modes (the
-    network would cast its input to it anyway), else float32."""
-    return torch.bfloat16 if str(precision).startswith("bf16") else torch.float32
-
-
-def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:
-    """The test queries' descriptors, objects, rotations and predictions (``tripose.report``
-    draws the paper's 3-D descriptor scatter from them); written atomically."""
-    qs = ev["queries"]
-    with atomic_path(path, ".npz") as tmp:
-        np.savez(tmp, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy(),
-                 names=np.asarray(names, dtype=str))
-
-
-def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
-    """Per-object and overall classification / angular accuracy table."""
-    cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
-    if f"{prefix}/acc_20_sym" in metrics:  # symmetric objects: errors up to their symmetries too
-        cols[-1:-1] = ["acc_20_sym", "mean_angle_err_sym"]
-    head = f"{'object':<12}" + "".join(f"{c:>20}" for c in cols)
-    rows = [head, "-" * len(head)]
-    for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
-        vals = []
-        for c in cols:
-            v = metrics.get(f"{p}/{c}", math.nan)
-            vals.append(f"{int(v):>20d}" if c == "n" and not math.isnan(v) else f"{v:>20.3f}")
-        rows.append(f"{label:<12}" + "".join(vals))
-    return "\n".join(rows)
 
 
 def _command_line() -> tuple[list[str], dict[str, str] | None]:
@@ -158,19 +50,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
     dm = build_datamodule(cfg)
     dm.setup()
     t_prep = time.perf_counter() - t0
-    module = TriposeModule(
-        net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
-        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
-        names=dm.names, symmetries=dm.symmetries, retrieval_backend=cfg.retrieval.backend,
-        retrieval_kind=cfg.retrieval.kind, k=cfg.retrieval.k, refine=cfg.retrieval.refine,
-        vote=bool(cfg.retrieval.get("vote", False)),
-    )
-    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
-    # The datamodule shards the evaluation queries per rank itself (and every rank needs all the
-    # templates), so Lightning must not put DistributedSamplers in front of its loaders.
-    trainer: L.Trainer = instantiate(
-        cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger), use_distributed_sampler=False
-    )
+    module = build_module(cfg, dm)
+    trainer = build_trainer(cfg)
     t1 = time.perf_counter()
     # weights_only: a checkpoint holds tensors and plain values; unpickling code from one is refused.
     trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path, weights_only=True)
@@ -203,7 +84,7 @@ def cli() -> None:
     """The ``tripose-train`` console script (and ``python -m tripose.train``)."""
     import sys
 
-    from tripose.overrides import exit_on_bad_overrides
+    from tripose.run.overrides import exit_on_bad_overrides
 
     exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key: the nearest one, before Hydra starts
     main()

@@ -24,7 +24,7 @@ seed: 0
 # OpenGL context); the sets are the same for any count.
 render_workers: 1
 # Continue a killed run in its own folder, with its saved config: `resume=outputs/.../runs/<time>`
-# (from its checkpoints/last.ckpt; see tripose/resume.py).
+# (from its checkpoints/last.ckpt; see tripose/run/resume.py).
 resume: null
 # Start from a checkpoint's full training state in a new run folder (resume= is the usual choice).
 ckpt_path: null

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tripose.io import atomic_path, write_json_atomic
+from tripose.data.atomic import atomic_path, write_json_atomic
 
 log = logging.getLogger(__name__)
 

@@ -20,7 +20,12 @@ from tripose.data.cache import load_or_build
 from tripose.data.crop import Cut, box_window, check_crop, cut_centre
 from tripose.data.patches import extract
 from tripose.data.triplets import nearest_templates
-from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, look_at_rotation, project
+from tripose.geometry.camera import (
+    LINEMOD_K,
+    crop_intrinsics,
+    look_at_rotation,
+    project,
+)
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
 from tripose.geometry.sampling import (
     hemisphere_viewpoints,

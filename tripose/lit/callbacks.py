@@ -14,8 +14,8 @@ import torch
 from lightning.pytorch.loggers import TensorBoardLogger
 
 from tripose.analysis.patch_grids import pair_grid, triplet_grid
+from tripose.analysis.plots import angle_error_histogram, descriptor_scatter
 from tripose.metrics.retrieval import AngularAccuracy
-from tripose.plots import angle_error_histogram, descriptor_scatter
 
 
 def tensorboard_writer(trainer: L.Trainer):

@@ -1,5 +1,5 @@
 run:
-  # A new folder per run; with `resume=<run_dir>`, that run's folder (tripose/resume.py).
+  # A new folder per run; with `resume=<run_dir>`, that run's folder (tripose/run/resume.py).
   dir: ${tripose.run_dir_or:${resume},${paths.root_dir}/outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}}
 output_subdir: ${tripose.hydra_subdir:${resume}}
 sweep:

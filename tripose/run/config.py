@@ -22,7 +22,7 @@ OmegaConf.register_new_resolver("tripose.in_channels", _in_channels, replace=Tru
 
 
 def _run_dir_or(resume: str | None, default: str) -> str:
-    """``hydra.run.dir``: a resumed run's own folder (``resume=``, :mod:`tripose.resume`), else a new one."""
+    """``hydra.run.dir``: a resumed run's own folder (``resume=``, :mod:`tripose.run.resume`), else a new one."""
     return str(resume) if resume else default
 
 

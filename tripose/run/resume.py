@@ -19,7 +19,8 @@ from pathlib import Path
 import yaml
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from tripose.run_dir import RunDirError
+from tripose.run.folders import RunDirError
+from tripose.run.overrides import override_key
 
 #: Keys a resumed run may change. Everything else must equal what the run was started with.
 FREE_KEYS = (
@@ -30,10 +31,6 @@ FREE_KEYS = (
 
 def _free(key: str) -> bool:
     return any(key == f or key.startswith(f + ".") for f in FREE_KEYS)
-
-
-def _override_key(override: str) -> str:
-    return override.split("=", 1)[0].lstrip("+~")
 
 
 def resume_config(
@@ -70,11 +67,11 @@ def resume_config(
     if choices and hydra_path.is_file():
         old_choices = (yaml.safe_load(hydra_path.read_text()) or {}).get("hydra", {}).get("runtime", {}).get("choices", {})
         for o in overrides:
-            k = _override_key(o)
+            k = override_key(o)
             if k in choices and not _free(k) and old_choices.get(k) != choices[k]:
                 problems.append(f"{k}={choices[k]} (the run used {old_choices.get(k)})")
     for o in overrides:
-        k = _override_key(o)
+        k = override_key(o)
         if _free(k) or (choices and k in choices):
             continue
         now, then = OmegaConf.select(cfg, k, default=None), OmegaConf.select(saved, k, default=None)
@@ -88,7 +85,7 @@ def resume_config(
     out = saved.copy()
     with open_dict(out):
         for o in overrides:  # the free keys the command set
-            k = _override_key(o)
+            k = override_key(o)
             if _free(k) and OmegaConf.select(cfg, k, default=None) is not None and not k.startswith("hydra"):
                 OmegaConf.update(out, k, OmegaConf.select(cfg, k), merge=False)
         out.paths = cfg.paths  # this machine's folders, not those of the machine that started it

@@ -21,7 +21,9 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 from torch import nn
 
-CONF_DIR = Path(__file__).resolve().parent / "conf"  # shipped inside the package
+from tripose.conf import CONF_DIR
+from tripose.run.config import ConfigError
+from tripose.run.overrides import check_overrides, merge_overrides, override_key
 
 
 class RunDirError(ValueError):
@@ -72,9 +74,6 @@ def run_cli(main, prog: str, own_keys: Sequence[str], usage: str = "") -> None:
     naming it, no traceback."""
     import logging
 
-    from tripose.config import ConfigError
-    from tripose.overrides import check_overrides
-
     if not logging.getLogger().handlers:  # what the command reports, on stdout (Hydra does this for a training)
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     try:
@@ -100,23 +99,6 @@ def read_overrides(run_dir: str | Path) -> list[str]:
     if not isinstance(out, list) or not all(isinstance(o, str) for o in out):
         raise RunDirError(f"{p} should be a list of override strings")
     return out
-
-
-def _key(override: str) -> str:
-    return override.split("=", 1)[0].lstrip("+~")
-
-
-def merge_overrides(old: list[str], new: list[str]) -> list[str]:
-    """``old`` overrides with ``new`` on top: a new ``k=v`` replaces the old ``k``; a new group
-    choice (``data=linemod``) also drops the old keys inside that group (``data.root=...``)."""
-    new_keys = {_key(o) for o in new}
-    kept = []
-    for o in old:
-        k = _key(o)
-        if k in new_keys or any(k.startswith(n + ".") for n in new_keys):
-            continue
-        kept.append(o)
-    return kept + list(new)
 
 
 #: Top-level keys that describe this machine and this invocation, not the trained model: always
@@ -164,16 +146,16 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
         # How the run cut its patches belongs to the network, like its patch settings, even when
         # other data replaces the saved data subtree; runs from before data.crop cut centre crops.
         crop = saved.data.get("crop", "centre") if "data" in saved else None
-        _drop(saved, {_key(o) for o in overrides} | set(_LOCAL_KEYS))
+        _drop(saved, {override_key(o) for o in overrides} | set(_LOCAL_KEYS))
         cfg = OmegaConf.merge(cfg, saved)
-        if crop is not None and "data.crop" not in {_key(o) for o in overrides}:
+        if crop is not None and "data.crop" not in {override_key(o) for o in overrides}:
             cfg.data.crop = crop
     with open_dict(cfg):
         cfg.paths.root_dir = str(Path.cwd())  # as Hydra's runtime.cwd for a training
         cfg.paths.output_dir = str(output_dir or run_dir)
         if "hydra" in cfg:
             del cfg["hydra"]
-    import tripose.config  # noqa: F401  (registers the resolvers)
+    import tripose.run.config  # noqa: F401  (registers the resolvers)
 
     OmegaConf.resolve(cfg)
     return cfg

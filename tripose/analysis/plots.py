@@ -12,7 +12,7 @@ import torch
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from tripose.io import atomic_path
+from tripose.data.atomic import atomic_path
 
 # Figures are built with the object API, not pyplot: no GUI backend is needed (headless
 # machines) and none is switched under a notebook user's feet.
@@ -98,7 +98,7 @@ def curves(series: Mapping[str, Sequence[tuple[int, float]]], ylabel: str, title
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Writes ``fig`` to ``path`` atomically (:func:`tripose.io.atomic_path`)."""
+    """Writes ``fig`` to ``path`` atomically (:func:`tripose.data.atomic.atomic_path`)."""
     with atomic_path(path, ".png") as tmp:
         fig.savefig(tmp, format="png")
     return Path(path)

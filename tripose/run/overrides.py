@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from tripose.config import ConfigError
-
-CONF_DIR = Path(__file__).resolve().parent / "conf"
+from tripose.conf import CONF_DIR
+from tripose.run.config import ConfigError
 
 
 def check_overrides(
@@ -62,8 +60,6 @@ def check_overrides(
     except HydraException:
         return  # a syntax error: Hydra names it
     if base:
-        from tripose.run_dir import merge_overrides
-
         lines = merge_overrides(list(base), [o.input_line for o in mine])
         everything = parser.parse_overrides(lines)
     else:
@@ -172,3 +168,21 @@ def _composed_keys(config_name: str, overrides: list[str]) -> set[str]:
 
     walk(OmegaConf.to_container(cfg, resolve=False), "")
     return out
+
+
+def override_key(override: str) -> str:
+    """The key (or group) an override sets: ``+data.x=1`` -> ``data.x``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def merge_overrides(old: list[str], new: list[str]) -> list[str]:
+    """``old`` overrides with ``new`` on top: a new ``k=v`` replaces the old ``k``; a new group
+    choice (``data=linemod``) also drops the old keys inside that group (``data.root=...``)."""
+    new_keys = {override_key(o) for o in new}
+    kept = []
+    for o in old:
+        k = override_key(o)
+        if k in new_keys or any(k.startswith(n + ".") for n in new_keys):
+            continue
+        kept.append(o)
+    return kept + list(new)

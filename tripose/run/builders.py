@@ -1,0 +1,112 @@
+"""Builds what a run is made of from its composed config: the datamodule, the LightningModule and
+the trainer. Every entry point (train, evaluate, predict, preview, diagnose) and
+``Predictor.from_run`` build through here, so a config key is mapped to code in one place."""
+from __future__ import annotations
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
+
+from tripose.augment.inplane import InplaneJitter
+from tripose.augment.occlusion import Occlusion
+from tripose.data.bop import BopObjects
+from tripose.data.crop import resolve_crop
+from tripose.data.datamodule import TriposeDataModule
+from tripose.data.patches import InputFormat
+from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
+from tripose.lit.module import TriposeModule
+from tripose.render.lighting import LightSpec
+from tripose.run.config import ConfigError
+
+
+def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
+    """The datamodule described by ``cfg.data``, ``cfg.views``, ``cfg.patch`` and ``cfg.noise``."""
+    d = cfg.data
+    fmt = InputFormat(tuple(cfg.patch.channels), cfg.patch.rgb_norm, cfg.patch.cube)
+    objects = instantiate(d.objects)
+    real_train = None
+    if d.get("train_split"):  # BOP's protocol: real training frames from their own split
+        if not isinstance(objects, BopObjects):
+            raise ConfigError(f"data.train_split needs a BOP source (data=bop or data=linemod), not data={d.name}")
+        real_train = instantiate(d.objects, split=d.train_split, obj_ids=list(objects.obj_ids), scenes=None,
+                                 targets=None, min_visib=d.get("train_min_visib", d.min_visib))
+    return TriposeDataModule(
+        objects=objects,
+        views=ViewSpec(**cfg.views),
+        patch=patch_spec(cfg, fmt),
+        val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
+        test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
+        fmt=fmt,
+        background=instantiate(cfg.noise),
+        inplane=InplaneJitter(cfg.augment.inplane_deg),
+        color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
+        batch_size=d.batch_size,
+        steps_per_epoch=d.steps_per_epoch,
+        p_same_object=d.p_same_object,
+        near_k=d.near_k,
+        p_near=d.p_near,
+        cache_dir=cfg.paths.cache_dir,
+        seed=cfg.seed,
+        real_train_fraction=d.get("real_train_fraction", 0.5),
+        p_real=d.get("p_real"),
+        p_real_background=d.get("p_real_background", 0.0),
+        render_workers=cfg.get("render_workers", 1),
+        input_dtype=input_dtype(cfg.trainer.get("precision")),
+        lighting=light_spec(cfg),
+        occlusion=occlusion(cfg),
+        real_train_source=real_train,
+    )
+
+
+def occlusion(cfg: DictConfig) -> Occlusion | None:
+    """``augment.occlusion`` when its ``p`` is above 0, else None."""
+    occ = cfg.augment.get("occlusion")
+    return instantiate(occ) if occ is not None and occ.get("p", 0) > 0 else None
+
+
+def light_spec(cfg: DictConfig) -> LightSpec | None:
+    """The ``lighting`` group as a :class:`LightSpec` (None when no set is lit); errors name the key."""
+    lg = cfg.get("lighting")
+    if lg is None or not lg.get("sets"):
+        return None
+    kw = {k: (tuple(v) if k in ("sets", "intensity", "ambient", "metallic", "roughness") else v) for k, v in lg.items()}
+    try:
+        return LightSpec(**kw)
+    except TypeError as e:
+        raise ConfigError(f"lighting: {e}") from None
+
+
+def patch_spec(cfg: DictConfig, fmt: InputFormat) -> PatchSpec:
+    """The patch geometry of ``cfg.patch`` with the crop mode of ``data.crop`` (``auto``: box
+    crops for colour-only channel sets, :func:`tripose.data.crop.resolve_crop`)."""
+    p = cfg.patch
+    return PatchSpec(size=p.size, cube=p.cube, render_scale=p.render_scale,
+                     crop=resolve_crop(str(cfg.data.get("crop", "auto")), fmt.needs_depth),
+                     box_scale=float(p.get("box_scale", 1.2)))
+
+
+def input_dtype(precision) -> torch.dtype:
+    """The training batches' dtype for ``trainer.precision``: bfloat16 for the bf16 modes (the
+    network would cast its input to it anyway), else float32."""
+    return torch.bfloat16 if str(precision).startswith("bf16") else torch.float32
+
+
+def build_module(cfg: DictConfig, dm: TriposeDataModule) -> TriposeModule:
+    """The LightningModule of ``cfg.model``, ``cfg.loss``, ``cfg.optimizer``, ``cfg.scheduler`` and
+    ``cfg.retrieval``, for the objects of ``dm``."""
+    r = cfg.retrieval
+    return TriposeModule(
+        net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
+        scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
+        names=dm.names, symmetries=dm.symmetries, retrieval_backend=r.backend,
+        retrieval_kind=r.kind, k=r.k, refine=r.refine, vote=bool(r.get("vote", False)),
+    )
+
+
+def build_trainer(cfg: DictConfig) -> L.Trainer:
+    """The Lightning trainer of ``cfg.trainer`` with ``cfg.callbacks`` and ``cfg.logger``."""
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    # The datamodule shards the evaluation queries per rank itself (and every rank needs all the
+    # templates), so Lightning must not put DistributedSamplers in front of its loaders.
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger), use_distributed_sampler=False)

@@ -1,0 +1,35 @@
+"""What a finished run prints and writes besides its metrics: the figures table and the test
+descriptors."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from tripose.data.atomic import atomic_path
+
+
+def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:
+    """The test queries' descriptors, objects, rotations and predictions (``tripose.report``
+    draws the paper's 3-D descriptor scatter from them); written atomically."""
+    qs = ev["queries"]
+    with atomic_path(path, ".npz") as tmp:
+        np.savez(tmp, f=qs["f"].numpy(), obj=qs["obj"].numpy(), q=qs["q"].numpy(), pred_obj=ev["pred_obj"].numpy(),
+                 names=np.asarray(names, dtype=str))
+
+
+def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
+    """Per-object and overall classification / angular accuracy table."""
+    cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
+    if f"{prefix}/acc_20_sym" in metrics:  # symmetric objects: errors up to their symmetries too
+        cols[-1:-1] = ["acc_20_sym", "mean_angle_err_sym"]
+    head = f"{'object':<12}" + "".join(f"{c:>20}" for c in cols)
+    rows = [head, "-" * len(head)]
+    for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
+        vals = []
+        for c in cols:
+            v = metrics.get(f"{p}/{c}", math.nan)
+            vals.append(f"{int(v):>20d}" if c == "n" and not math.isnan(v) else f"{v:>20.3f}")
+        rows.append(f"{label:<12}" + "".join(vals))
+    return "\n".join(rows)
