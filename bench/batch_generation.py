@@ -17,8 +17,8 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from bench.timing import bare_step, interleaved_times
-from tripose.augment.background import BackgroundNoise, NoBackground
 from tripose.augment.inplane import InplaneJitter, rotate_patches
+from tripose.augment.packed import BackgroundNoise, NoBackground
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
 from tripose.data.sets import SampleSet

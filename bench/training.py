@@ -20,7 +20,7 @@ from torch.utils.data import DataLoader, IterableDataset
 
 from bench.batch_generation import fake_set
 from bench.timing import bare_step, median_time
-from tripose.augment.background import FractalNoise
+from tripose.augment.noises import FractalNoise
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
 from tripose.data.triplets import TripletSampler

@@ -5,17 +5,14 @@ import pytest
 import torch
 from kornia.augmentation import AugmentationBase2D
 
-from tripose.augment.background import (
+from tripose.augment.noises import (
     FractalNoise,
-    NoBackground,
-    Shapes,
     SmoothColour,
     WhiteNoise,
     gradient_noise,
-    make_background,
-    pack,
-    unpack,
 )
+from tripose.augment.packed import NoBackground, pack, unpack
+from tripose.augment.shapes import Shapes
 
 NOISES = [WhiteNoise, FractalNoise, Shapes, SmoothColour]
 
@@ -48,7 +45,9 @@ def test_seeded_and_replayable(cls):
     out_a, out_b = a(x), b(x)
     assert torch.equal(out_a, out_b)  # same seed, same batch
     assert not torch.equal(a(x), out_a)  # the next batch differs
-    assert torch.equal(a(x, params=a._params), a(x, params=a._params))  # replay of the last params
+    last = a(x)
+    assert torch.equal(a(x, params=a._params), last)  # a replay gives the original draw back
+    assert not torch.equal(a(x), last)  # and leaves the stream going on
     assert not torch.equal(cls(seed=4)(x), out_a)
 
 
@@ -90,8 +89,6 @@ def test_gradient_noise_is_smooth_and_centred():
 def test_fractal_config_errors():
     with pytest.raises(ValueError, match="noise.octaves"):
         FractalNoise(octaves=0)
-    with pytest.raises(ValueError, match="noise.kind"):
-        make_background("plasma")
 
 
 def test_shapes_depth_near_object_and_foreground_clutter():

@@ -114,8 +114,6 @@ def test_split_nearest_to_templates():
     tr0, te0 = split_real(obj, q_t, db_obj, db_t, 0.0)
     assert len(tr0) == 0 and len(te0) == 40
     assert torch.equal(split_real(obj, q_t, db_obj, db_t, 0.5, seed=0)[0], tr)
-    with pytest.raises(ValueError, match="data.real_train_fraction"):
-        split_real(obj, q_t, db_obj, db_t, 1.5)
 
 
 def _datamodule(root, tmp_path, channels=("rgb",), fraction=0.5, p_real=0.5):

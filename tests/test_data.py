@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from tripose.augment.clutter import RealClutter
 from tripose.augment.inplane import rotate_pose
 from tripose.data.cache import cache_key, load_or_build
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
@@ -161,14 +162,16 @@ def test_real_crop_surroundings_behind_rendered_anchors():
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0, real=real, p_real=0.0)
     fmt = InputFormat(("rgb",), "fixed", 0.3)
     for p, lit in ((0.0, 0.0), (1.0, 1.0)):
-        ds = TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, p_real_background=p)
+        clutter = RealClutter(train.rgb[real], train.depth[real], p)
+        ds = TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, clutter=clutter)
         _, raw = ds.make_batch(return_raw=True)
         a = raw["rgb_anchor"]
         outside = ~mask[0, 0]
         assert float((a[:, :, outside] > 0.5).float().mean()) == lit  # the photo's clutter, or black
         assert float(a[:, :, ~outside].max()) == 0.0  # the rendered object itself is untouched
-    with pytest.raises(ValueError, match="data.p_real_background"):
-        TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1, p_real_background=2.0)
+    rgb0 = train.rgb.clone()
+    TripletBatches(train, db, sampler, None, fmt, batch=8, steps=1)
+    assert train.rgb.is_contiguous() and torch.equal(train.rgb, rgb0)  # the caller's set is left as it was
 
 
 @pytest.mark.parametrize("channels", [("rgb", "depth"), ("rgb", "depth", "normals")])
@@ -177,8 +180,8 @@ def test_bfloat16_batches_are_the_float32_batches_rounded(tiny_sets, channels):
     make it); the same draws as float32 batches, to bfloat16's rounding."""
     import copy
 
-    from tripose.augment.background import FractalNoise
     from tripose.augment.inplane import InplaneJitter
+    from tripose.augment.noises import FractalNoise
     from tripose.data.datamodule import TripletBatches
     from tripose.data.patches import InputFormat
     from tripose.run.builders import input_dtype

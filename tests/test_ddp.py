@@ -9,7 +9,7 @@ import torch
 from tests.conftest import TINY_REAL
 from tests.test_data import tiny_sets  # noqa: F401  (fixture)
 from tests.test_evaluate import train_cli
-from tripose.augment.background import WhiteNoise
+from tripose.augment.noises import WhiteNoise
 from tripose.data.datamodule import EvalBatches, TripletBatches
 from tripose.data.patches import InputFormat
 from tripose.data.streams import stream_seed

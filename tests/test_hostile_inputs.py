@@ -334,7 +334,7 @@ def test_broken_background_folders(tmp_path, case, match):
     elif case == "depth_3_channels":
         _pair(d, np.full((30, 40, 3), 150, np.uint8))
     with pytest.raises(ValueError, match=match):
-        RealBackgrounds(str(d))
+        RealBackgrounds.from_folder(str(d))
 
 
 def test_negative_and_nan_background_depth_are_missing(tmp_path):
@@ -344,7 +344,7 @@ def test_negative_and_nan_background_depth_are_missing(tmp_path):
     z[:10] = np.nan
     z[10:20] = -1500.0
     _pair(tmp_path, z)
-    bg = RealBackgrounds(str(tmp_path))
+    bg = RealBackgrounds.from_folder(str(tmp_path))
     assert np.isfinite(bg.depth[0]).all() and (bg.depth[0][:20] == 0).all() and (bg.depth[0][20:] == 1.5).all()
 
 

@@ -10,7 +10,7 @@ from tripose.augment.photometric import Photometric
 def test_gain_range_replay_and_bounds():
     x = torch.full((64, 3, 16, 16), 0.5)
     aug = Photometric(gain=(0.4, 0.6), channel_gain=0.0, contrast=0.0, saturation=0.0, p_blur=0.0, noise=0.0, seed=1)
-    p = aug.sample(64)
+    p = aug.sample(64, (16, 16))
     y = aug.apply(x, p)
     # Pure gain on a grey patch: every pixel is 0.5 * gain, inside the configured range.
     torch.testing.assert_close(y, 0.5 * p.gain.view(-1, 1, 1, 1).expand_as(y))
@@ -20,8 +20,18 @@ def test_gain_range_replay_and_bounds():
     z = full(torch.rand(32, 3, 16, 16))
     assert z.shape == (32, 3, 16, 16) and 0 <= float(z.min()) and float(z.max()) <= 1
     # Same seed, same draws; the generator is the augmentation's own.
-    a, b = Photometric(seed=3).sample(8), Photometric(seed=3).sample(8)
+    a, b = Photometric(seed=3).sample(8, (4, 4)), Photometric(seed=3).sample(8, (4, 4))
     assert all(torch.equal(u, v) for u, v in zip(a, b))
+
+
+def test_replay_with_pixel_noise_and_blur_on_gives_the_original_draw():
+    x = torch.rand(16, 3, 24, 24, generator=torch.Generator().manual_seed(5))
+    aug = Photometric(p_blur=0.5, noise=0.05, seed=2)
+    y = aug(x)
+    p = aug.last_params
+    assert float(p.pixel_noise.abs().max()) > 0.01 and bool((p.sigma > 0).any())  # noise and blur did something
+    torch.testing.assert_close(aug.apply(x, p), y, rtol=0, atol=0)  # the original draw, bit for bit
+    assert not torch.equal(aug(x), y)  # a new call draws anew
 
 
 def test_blur_and_noise_change_texture_not_mean():

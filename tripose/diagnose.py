@@ -25,6 +25,7 @@ from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
 from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.sets import render_views
+from tripose.data.source import RealFrames
 from tripose.run.builders import build_datamodule
 from tripose.run.config import validate
 from tripose.run.folders import (
@@ -59,7 +60,7 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
     validate(cfg)
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
-    if not hasattr(dm.objects, "real_samples"):
+    if not isinstance(dm.objects, RealFrames):
         raise ValueError(f"the ladder needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
     dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
     net = load_network(cfg, ckpt)

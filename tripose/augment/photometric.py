@@ -3,8 +3,8 @@
 Templates are clean renders; real photos are darker (about half as bright on LineMOD: real /
 render ratio B 0.46, G 0.59, R 0.61, DESIGN.md), blurrier and noisier. Jittering the anchors
 over that range teaches the network to map a photo next to the clean template of its pose.
-Parameters are drawn from the augmentation's own generator and applied separately, so a batch
-can be replayed.
+Parameters, the pixel noise included, are drawn from the augmentation's own generator and
+applied separately, so ``apply(rgb, params)`` replays a batch exactly.
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ import torch
 
 
 class PhotometricParams(NamedTuple):
-    """Per-sample parameters, all (B,) or (B, 3): gain, per-channel gain, contrast, saturation,
-    blur sigma (0 = none), noise std."""
+    """Per-sample parameters, (B,) or (B, 3): gain, per-channel gain, contrast, saturation, blur
+    sigma (0 = none), noise std; and ``pixel_noise`` (B, 3, H, W), the additive noise itself."""
 
     gain: torch.Tensor
     channel_gain: torch.Tensor
@@ -24,6 +24,7 @@ class PhotometricParams(NamedTuple):
     saturation: torch.Tensor
     sigma: torch.Tensor
     noise: torch.Tensor
+    pixel_noise: torch.Tensor
 
 
 class Photometric:
@@ -68,23 +69,22 @@ class Photometric:
     def _u(self, shape: tuple[int, ...], lo: float, hi: float) -> torch.Tensor:
         return lo + (hi - lo) * torch.rand(shape, generator=self.generator)
 
-    def sample(self, batch: int) -> PhotometricParams:
-        """Draws the parameters for ``batch`` samples."""
+    def sample(self, batch: int, size: tuple[int, int]) -> PhotometricParams:
+        """Draws the parameters for ``batch`` patches of ``size`` (H, W) pixels."""
         c, s = self.channel_gain, self.saturation
         blur = torch.rand(batch, generator=self.generator) < self.p_blur
         sigma = torch.where(blur, self._u((batch,), *self.blur_sigma), torch.zeros(batch))
-        return PhotometricParams(
-            gain=self._u((batch,), *self.gain),
-            channel_gain=self._u((batch, 3), 1 - c, 1 + c),
-            contrast=self._u((batch,), 1 - self.contrast, 1 + self.contrast),
-            saturation=self._u((batch,), 1 - s, 1 + s),
-            sigma=sigma,
-            noise=self._u((batch,), 0.0, self.noise),
-        )
+        gain = self._u((batch,), *self.gain)
+        channel_gain = self._u((batch, 3), 1 - c, 1 + c)
+        contrast = self._u((batch,), 1 - self.contrast, 1 + self.contrast)
+        saturation = self._u((batch,), 1 - s, 1 + s)
+        noise = self._u((batch,), 0.0, self.noise)
+        # The pixel noise last: the generator's stream is the one drawn before it was recorded here.
+        pixel = torch.randn((batch, 3, *size), generator=self.generator) * noise.view(batch, 1, 1, 1)
+        return PhotometricParams(gain, channel_gain, contrast, saturation, sigma, noise, pixel)
 
     def apply(self, rgb: torch.Tensor, p: PhotometricParams) -> torch.Tensor:
         """Applies drawn parameters; (B, 3, S, S) in [0, 1] -> same shape, clipped to [0, 1]."""
-        b = len(rgb)
         x = rgb * (p.gain[:, None] * p.channel_gain)[:, :, None, None]
         mean = x.mean(dim=(1, 2, 3), keepdim=True)
         x = (x - mean) * p.contrast[:, None, None, None] + mean
@@ -94,9 +94,10 @@ class Photometric:
             sig = p.sigma[blurred, None].expand(-1, 2)
             x = x.clone()
             x[blurred] = kornia.filters.gaussian_blur2d(x[blurred], (5, 5), sig)
-        noise = torch.randn(x.shape, generator=self.generator) * p.noise.view(b, 1, 1, 1)
-        return (x + noise).clamp(0, 1)
+        return (x + p.pixel_noise).clamp(0, 1)
 
     def __call__(self, rgb: torch.Tensor) -> torch.Tensor:
-        return self.apply(rgb, self.sample(len(rgb)))
+        """Draws parameters for ``rgb`` (B, 3, H, W), keeps them in ``last_params``, applies them."""
+        self.last_params = self.sample(len(rgb), tuple(rgb.shape[-2:]))
+        return self.apply(rgb, self.last_params)
 

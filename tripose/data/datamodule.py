@@ -7,14 +7,16 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 
 import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
-from tripose.augment.background import BackgroundNoise
+from tripose.augment.clutter import RealClutter
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.augment.occlusion import Occlusion
+from tripose.augment.packed import BackgroundNoise
 from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
@@ -28,6 +30,7 @@ from tripose.data.sets import (
     split_real,
     summary,
 )
+from tripose.data.source import KnowsSymmetries, RealFrames
 from tripose.data.streams import reseed
 from tripose.data.triplets import TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
@@ -52,7 +55,7 @@ class TripletBatches(IterableDataset):
     def __init__(
         self, train: SampleSet, db: SampleSet, sampler: TripletSampler, background: BackgroundNoise | None, fmt: InputFormat,
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
-        p_real_background: float = 0.0, base_seeds: dict[str, int] | None = None,
+        clutter: RealClutter | None = None, base_seeds: dict[str, int] | None = None,
         position: Callable[[], tuple[int, int]] | None = None, input_dtype: torch.dtype = torch.float32,
         occlusion: Occlusion | None = None,
     ) -> None:
@@ -65,10 +68,8 @@ class TripletBatches(IterableDataset):
         self.position, self._epochs_run = position, 0
         self.background, self.fmt, self.batch, self.steps, self.inplane = background, fmt, batch, steps, inplane
         self.color = color
-        if not 0.0 <= p_real_background <= 1.0:
-            raise ValueError(f"data.p_real_background must be in [0, 1], got {p_real_background}")
-        self.p_real_background = p_real_background
-        self._real_idx = train.real.nonzero().squeeze(1)
+        self.clutter = clutter
+        real_idx = train.real.nonzero().squeeze(1)
         self.occlusion = occlusion
         if occlusion is not None:
             # The occluders' silhouettes: up to 4096 rendered training views (a fixed, seeded pick),
@@ -76,12 +77,12 @@ class TripletBatches(IterableDataset):
             rendered = (~train.real).nonzero().squeeze(1)
             pick = rendered[torch.randperm(len(rendered), generator=torch.Generator().manual_seed(0))[:4096]]
             self._occluders = (train.rgb[pick].contiguous(), train.depth[pick], train.mask[pick])
-            self._clutter = train.rgb[self._real_idx].contiguous() if len(self._real_idx) else None
-        # The training colour, channels-last in memory (same tensor values, converted in place
-        # rather than copied): anchors are then gathered pixel-interleaved, the layout the
-        # in-plane roll's OpenCV warps take, saving a transposition per batch.
-        train.rgb = train.rgb.contiguous(memory_format=torch.channels_last)
-        self._rgb_hwc = train.rgb.permute(0, 2, 3, 1)
+            self._clutter = train.rgb[real_idx].contiguous() if len(real_idx) else None
+        # The training colour, channels-last in memory: anchors are then gathered pixel-interleaved,
+        # the layout the in-plane roll's OpenCV warps take, saving a transposition per batch. The
+        # caller's set is left as it is (the datamodule stores its own channels-last already, so
+        # this is no copy there).
+        self._rgb_hwc = train.rgb.contiguous(memory_format=torch.channels_last).permute(0, 2, 3, 1)
         # Templates never change, so their input planes are built once, 2 bytes per plane and
         # pixel: bfloat16 when the batches are (copied in as they are), else float16.
         normals = normals_from_depth(db.depth.float(), fmt.cube) if fmt.needs_normals else None
@@ -131,8 +132,8 @@ class TripletBatches(IterableDataset):
             rgb_a = rgb_a.float().div_(255)
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
-        if self.p_real_background > 0 and len(self._real_idx):
-            rgb_a, depth_a = self._real_backgrounds(a, rgb_a, depth_a, mask_a)
+        if self.clutter is not None:
+            rgb_a, depth_a = self.clutter(rgb_a, depth_a, mask_a, ~tr.real[a], g)
         if self.occlusion is not None:  # in front of object and background alike; photos have their own
             rgb_a, depth_a, mask_a, _ = self.occlusion(rgb_a, depth_a, mask_a, ~tr.real[a], *self._occluders, self._clutter)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
@@ -159,32 +160,6 @@ class TripletBatches(IterableDataset):
             "q_anchor": q_a, "q_pusher": db.q[k],
         }
         return (batch, raw) if return_raw else batch
-
-    def _real_backgrounds(self, a, rgb, depth, mask):
-        """Puts the surroundings of real training crops behind a share of the rendered anchors.
-
-        Clutter from the dataset's own scenes is closer to the test crops' than any synthetic
-        noise. The crop is shifted by half its side (+- a quarter, wrapping) and maybe mirrored,
-        so that its own object moves out of the centre, where the rendered object is pasted.
-        """
-        g, s = self.sampler.generator, rgb.shape[-1]
-        use = (~self.train.real[a]) & (torch.rand(len(a), generator=g) < self.p_real_background)
-        rows = use.nonzero().squeeze(1)
-        if len(rows) == 0:
-            return rgb, depth
-        src = self._real_idx[torch.randint(len(self._real_idx), (len(rows),), generator=g)]
-        shifts = s // 2 + torch.randint(-(s // 4), s // 4 + 1, (len(rows), 2), generator=g)
-        flips = torch.rand(len(rows), generator=g) < 0.5
-        rgb, depth = rgb.clone(), depth.clone()
-        for r, j, (dy, dx), flip in zip(rows.tolist(), src.tolist(), shifts.tolist(), flips.tolist()):
-            bg_rgb = torch.roll(self.train.rgb[j].float() / 255, (dy, dx), dims=(1, 2))
-            bg_depth = torch.roll(self.train.depth[j].float(), (dy, dx), dims=(1, 2))
-            if flip:
-                bg_rgb, bg_depth = bg_rgb.flip(-1), bg_depth.flip(-1)
-            m = mask[r]
-            rgb[r] = torch.where(m, rgb[r], bg_rgb)
-            depth[r] = torch.where(m, depth[r], bg_depth)
-        return rgb, depth
 
 
 class EvalBatches(Dataset):
@@ -228,7 +203,7 @@ class TriposeDataModule(L.LightningDataModule):
         fmt: how patches become network input (channels, colour normalisation, cube).
         inplane: random in-plane rolls of the anchors (``augment.inplane_deg``), or None.
         color: photometric jitter of the anchors (``augment.color``), or None.
-        background: training background noise (``noise``, :mod:`tripose.augment.background`).
+        background: training background noise (``noise``, :mod:`tripose.augment.noises`, :mod:`tripose.augment.shapes`, :mod:`tripose.augment.real`).
         batch_size: triplets per step.
         steps_per_epoch: online batches per epoch.
         p_same_object: probability that a pusher shows the anchor's object.
@@ -292,8 +267,6 @@ class TriposeDataModule(L.LightningDataModule):
             raise ValueError(f"data.steps_per_epoch must be >= 1, got {steps_per_epoch}")
         self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
         self.fmt, self.background, self.inplane, self.color = fmt, background, inplane, color
-        if not 0.0 <= real_train_fraction <= 1.0:
-            raise ValueError(f"data.real_train_fraction must be in [0, 1], got {real_train_fraction}")
         self.real_train_fraction, self.p_real, self.p_real_background = real_train_fraction, p_real, p_real_background
         self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
         self.near_k, self.p_near = near_k, p_near
@@ -329,7 +302,7 @@ class TriposeDataModule(L.LightningDataModule):
         eval_only = stage in ("test", "predict")
         if self.sets is not None and (eval_only or "train" in self.sets):
             return
-        has_real = hasattr(self.objects, "real_samples") and stage != "predict"
+        has_real = isinstance(self.objects, RealFrames) and stage != "predict"
         # Real frames are the test set where a source has them: no rendered test set then.
         names = ("db",) if eval_only else ("db", "train", "val")
         if not has_real and stage != "predict":
@@ -340,12 +313,15 @@ class TriposeDataModule(L.LightningDataModule):
         )
         if has_real:
             self._add_real()
-        if hasattr(self.objects, "symmetries"):
+        if isinstance(self.objects, KnowsSymmetries):
             self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]
         log.info("sets\n" + summary(self.sets, self.names, self.cache_hits))
         if eval_only:
             return
         db, tr = self.sets["db"], self.sets["train"]
+        # The training colour channels-last, once, in the set this datamodule owns: the batches
+        # gather anchors in that layout (TripletBatches copies a set that is not).
+        tr = self.sets["train"] = replace(tr, rgb=tr.rgb.contiguous(memory_format=torch.channels_last))
         self._sampler = TripletSampler(
             tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed, tr.real, self.p_real
         )
@@ -377,9 +353,13 @@ class TriposeDataModule(L.LightningDataModule):
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
 
     def train_dataloader(self) -> DataLoader:
+        tr = self.sets["train"]
+        clutter = None
+        if self.p_real_background > 0 and tr.real.any():
+            clutter = RealClutter(tr.rgb[tr.real], tr.depth[tr.real], self.p_real_background)
         ds = TripletBatches(
-            self.sets["train"], self.sets["db"], self._sampler, self.background, self.fmt,
-            self.batch_size, self.steps_per_epoch, self.inplane, self.color, self.p_real_background,
+            tr, self.sets["db"], self._sampler, self.background, self.fmt,
+            self.batch_size, self.steps_per_epoch, self.inplane, self.color, clutter,
             base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
             input_dtype=self.input_dtype, occlusion=self.occlusion,
         )

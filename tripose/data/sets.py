@@ -15,7 +15,7 @@ import torch
 import trimesh
 from tqdm.auto import tqdm
 
-from tripose.augment.background import SmoothColour
+from tripose.augment.noises import SmoothColour
 from tripose.data.cache import load_or_build
 from tripose.data.crop import Cut, box_window, check_crop, cut_centre
 from tripose.data.patches import extract
@@ -392,13 +392,12 @@ def split_real(
     Args:
         obj: (N,) object indices; q: (N, 4) poses of the real samples.
         db_obj: (M,) and db_q: (M, 4) the templates.
-        fraction: in [0, 1]; 0 makes every real sample a test sample.
+        fraction: in [0, 1] (``data.real_train_fraction``, checked by
+            :func:`tripose.run.config.validate`); 0 makes every real sample a test sample.
 
     Returns:
         (train indices, test indices), both sorted.
     """
-    if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"data.real_train_fraction must be in [0, 1], got {fraction}")
     near = nearest_templates(obj, q, db_obj, db_q, k=1)[:, 0]
     dist = quaternion_angle(q, db_q[near]).double()
     jitter = torch.rand(len(obj), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)

@@ -1,8 +1,47 @@
-"""Helpers shared by the object sources (``data=linemod|bigbird|meshes``)."""
+"""What an object source is (``data=toy|meshes|linemod|bop|bigbird``), and helpers they share.
+
+A source gives the objects' meshes and a cache key (:class:`ObjectSource`); one with real posed
+frames also cuts their GT crops (:class:`RealFrames`); one that knows its objects' symmetries says
+so (:class:`KnowsSymmetries`). The datamodule asks which a source is, never probes attributes.
+"""
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import trimesh
+
+
+@runtime_checkable
+class ObjectSource(Protocol):
+    """The objects to render: ``names`` (one per object, in label order), their meshes in metres
+    centred on the cube's centre, and a JSON-able ``key()`` that changes when they do."""
+
+    @property
+    def names(self) -> Sequence[str]: ...
+
+    def key(self) -> dict: ...
+
+    def meshes(self) -> list[trimesh.Trimesh]: ...
+
+
+@runtime_checkable
+class RealFrames(ObjectSource, Protocol):
+    """A source with real posed frames: their GT crops as the arrays of
+    :meth:`tripose.data.realcrop.RealCrops.arrays` and the depth file of a frame, for error messages."""
+
+    def real_samples(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> dict[str, np.ndarray]: ...
+
+    def depth_path(self, *frame: int) -> Path | str: ...
+
+
+@runtime_checkable
+class KnowsSymmetries(Protocol):
+    """A source whose objects' symmetries are known: per object, (M, 3, 3) rotations (identity first)."""
+
+    def symmetries(self) -> list[np.ndarray]: ...
 
 
 def require_root(root: str | Path | None, what: str, hint: str) -> Path:

@@ -1,5 +1,5 @@
 # Octaves of gradient noise behind the training anchors, in colour and depth.
-_target_: tripose.augment.background.FractalNoise
+_target_: tripose.augment.noises.FractalNoise
 base_cells: 2     # lattice cells of the first octave
 octaves: 4        # each doubles the frequency
 gain: 0.5         # amplitude factor per octave

@@ -1,5 +1,5 @@
 # Random metric crops of real RGB-D scenes behind the training anchors (../shared/data/backgrounds).
-_target_: tripose.augment.real.RealBackgrounds
+_target_: tripose.augment.real.RealBackgrounds.from_folder
 root: ${paths.data_dir}/backgrounds
 # metres per stored depth unit, or an encoding name, per folder or file (relative to root)
 depth:

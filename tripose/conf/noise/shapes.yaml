@@ -1,5 +1,5 @@
 # Random ellipses and polygons of uniform colour, at depths near the object's.
-_target_: tripose.augment.background.Shapes
+_target_: tripose.augment.shapes.Shapes
 count: 12           # shapes behind the object per sample
 min_size: 0.05      # shape radius, fraction of the patch side
 max_size: 0.35

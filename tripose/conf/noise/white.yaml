@@ -1,3 +1,3 @@
 # Uniform [0, 1] noise per pixel behind the training anchors (colour planes and depth).
-_target_: tripose.augment.background.WhiteNoise
+_target_: tripose.augment.noises.WhiteNoise
 seed: ${seed}
