@@ -26,7 +26,7 @@ from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
-from tripose.run.builders import build_datamodule
+from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
 from tripose.run.folders import (
     cpu_bf16,
@@ -84,8 +84,7 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
         return out
 
     r = cfg.retrieval
-    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg), r.backend, r.kind,
-                 int(r.k), bool(r.refine), bool(r.get("vote", False)))
+    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg), retrieval_settings(cfg))
     protocol = (f"data.crop={patch.crop}, retrieval k={r.k} refine={r.refine} vote={r.get('vote', False)}, "
                 f"{lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
                 f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}")

@@ -27,12 +27,11 @@ from tqdm.auto import tqdm
 from tripose.analysis.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.datamodule import EvalBatches
-from tripose.metrics.pose import THRESHOLDS_DEG, retrieval_metrics
-from tripose.metrics.retrieval import AngularAccuracy
+from tripose.metrics.evaluation import evaluate_descriptors
+from tripose.metrics.retrieval import THRESHOLDS_DEG, AngularAccuracy
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
-from tripose.retrieval.match import match
-from tripose.run.builders import build_datamodule
+from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
 from tripose.run.folders import (
     cpu_bf16,
@@ -100,10 +99,9 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     bf16 = cpu_bf16(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
     f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
-    r = cfg.retrieval
-    index = Index(f_db, r.backend, r.kind)
-    res = match(index, db.obj, db.q, f_q, int(r.k), bool(r.refine), vote=bool(r.get("vote", False)))
-    metrics = retrieval_metrics(res.obj, res.q, test.obj, test.q, dm.names, "test", symmetries=dm.symmetries)
+    ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, retrieval_settings(cfg), dm.names, "test",
+                              dm.symmetries)
+    metrics, res, index = dict(ev.metrics), ev.matches, ev.index
     if export == "bop":
         metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir, detections))
     metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})

@@ -27,10 +27,10 @@ from tripose.data.patches import InputFormat
 from tripose.data.sets import SampleSet
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
+from tripose.metrics.evaluation import evaluate_descriptors
 from tripose.metrics.pose import retrieval_metrics, symmetric_angle_error
 from tripose.retrieval.embed import embed
-from tripose.retrieval.index import Index
-from tripose.retrieval.match import match
+from tripose.retrieval.match import Matches, RetrievalSettings
 
 #: The rungs, in order.
 RUNGS = ("grid oracle", "renders on black", "renders on real surroundings", "... at photo brightness", "real crops")
@@ -69,8 +69,8 @@ class Ladder:
         return "\n".join(lines)
 
 
-def _figures(pred_obj, pred_q, gt_obj, gt_q, names, symmetries) -> dict[str, float]:
-    m = retrieval_metrics(pred_obj, pred_q, gt_obj, gt_q, names, "x", symmetries=symmetries)
+def _columns(m: dict[str, float]) -> dict[str, float]:
+    """The table's columns of a ``retrieval_metrics`` dict with prefix ``x``."""
     out = {c: m[f"x/{c}"] for c in COLUMNS}
     if "x/acc_20_sym" in m:
         out["acc_20_sym"] = m["x/acc_20_sym"]
@@ -86,7 +86,7 @@ def ladder(
     net: torch.nn.Module, fmt: InputFormat, db: SampleSet, test: SampleSet,
     render_test_poses: Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]],
     names: Sequence[str], symmetries: Sequence[torch.Tensor] | None = None, bf16: bool = False,
-    backend: str = "auto", kind: str = "flat", k: int = 1, refine: bool = False, vote: bool = False,
+    retrieval: RetrievalSettings = RetrievalSettings(),
 ) -> Ladder:
     """Measures the ladder.
 
@@ -97,17 +97,19 @@ def ladder(
             the templates are (:func:`tripose.data.sets.render_views` per object): ``rgb``,
             ``depth``, ``mask`` and their own stored ``q``, in the order given.
         names, symmetries: the objects' names and symmetry quaternions (for ``acc_20_sym``).
-        bf16, backend, kind, k, refine, vote: as the run evaluates (``retrieval``).
+        bf16, retrieval: as the run evaluates.
     """
-    f_db = embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16)
-    index = Index(f_db, backend, kind)
-
-    def run(rgb: torch.Tensor, depth: torch.Tensor):
-        return match(index, db.obj, db.q, embed(net, _inputs(fmt, rgb, depth), bf16), k, refine, vote=vote)
-
+    index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
+
+    def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, gt_q: torch.Tensor) -> Matches:
+        f = embed(net, _inputs(fmt, rgb, depth), bf16)
+        ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index)
+        rows[name] = _columns(ev.metrics)
+        return ev.matches
+
     nearest = nearest_templates(test.obj, test.q, db.obj, db.q, k=1)[:, 0]
-    rows[RUNGS[0]] = _figures(test.obj, db.q[nearest], test.obj, test.q, names, symmetries)
+    rows[RUNGS[0]] = _columns(retrieval_metrics(test.obj, db.q[nearest], test.obj, test.q, names, "x", symmetries=symmetries))
 
     dist = test.centre.norm(dim=1).double().numpy() if test.centre is not None else np.full(len(test), 1.0)
     r = render_test_poses(test.obj, test.q, dist)
@@ -115,23 +117,18 @@ def ladder(
     r_depth = torch.from_numpy(r["depth"]).float()
     r_mask = torch.from_numpy(r["mask"])
     r_q = torch.from_numpy(r["q"]).float()
-    m = run(r_rgb, r_depth)
-    rows[RUNGS[1]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
+    rung(RUNGS[1], r_rgb, r_depth, r_q)
 
     real_rgb, real_depth = test.rgb.float() / 255, test.depth.float()
     on_real = torch.where(r_mask, r_rgb, real_rgb)
-    m = run(on_real, torch.where(r_mask, r_depth, real_depth))
-    rows[RUNGS[2]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
+    rung(RUNGS[2], on_real, torch.where(r_mask, r_depth, real_depth), r_q)
 
     obj_px = r_mask.expand_as(r_rgb)
     ratio = np.array([float(real_rgb[:, c][obj_px[:, c]].sum() / r_rgb[:, c][obj_px[:, c]].sum().clamp(min=1e-6))
                       for c in range(3)])
     dim = (r_rgb * torch.tensor(ratio, dtype=torch.float32).view(1, 3, 1, 1)).clamp(0, 1)
-    m = run(torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth))
-    rows[RUNGS[3]] = _figures(m.obj, m.q, test.obj, r_q, names, symmetries)
-
-    m = run(real_rgb, real_depth)
-    rows[RUNGS[4]] = _figures(m.obj, m.q, test.obj, test.q, names, symmetries)
+    rung(RUNGS[3], torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth), r_q)
+    m = rung(RUNGS[4], real_rgb, real_depth, test.q)
     err = torch.rad2deg(quaternion_angle(m.q.double(), test.q.double()))
     if symmetries is not None:
         err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))

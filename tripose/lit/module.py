@@ -10,14 +10,8 @@ import torch
 from torch import nn
 
 from tripose.losses.triplet import TripletPairLoss
-from tripose.metrics.pose import retrieval_metrics
-from tripose.metrics.retrieval import (
-    AngularAccuracy,
-    ClassificationRate,
-    MeanAngleError,
-)
-from tripose.retrieval.index import Index
-from tripose.retrieval.match import match
+from tripose.metrics.evaluation import evaluate_descriptors
+from tripose.retrieval.match import RetrievalSettings
 
 log = logging.getLogger(__name__)
 
@@ -35,12 +29,9 @@ class TriposeModule(L.LightningModule):
         optimizer: a partial optimiser taking the parameters (``_partial_: true`` in Hydra).
         scheduler: an optional partial LR scheduler taking the optimiser, stepped every epoch.
         names: object names, for per-object metric keys.
-        retrieval_backend: ``auto``, ``faiss`` or ``torch``.
         symmetries: optional per-object (n_o, 4) symmetry quaternions; adds the ``*_sym`` metrics.
-        retrieval_kind: index kind (``flat``, ``ivf``, ``hnsw``; :class:`tripose.retrieval.index.Index`).
-        k, refine, vote: neighbours kept, whether their rotations refine the top-1's, and whether
-            they vote for the object (:func:`tripose.retrieval.match.match`); 1, False, False are
-            the paper's 1-NN.
+        retrieval: how queries are matched (:class:`tripose.retrieval.match.RetrievalSettings`;
+            the default is the paper's 1-NN).
 
     After each evaluation, ``last_metrics`` holds the metrics and ``last_eval`` the descriptors,
     objects, rotations and predictions, for callbacks (figures) and entry points.
@@ -53,24 +44,17 @@ class TriposeModule(L.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
         names: Sequence[str] = (),
-        retrieval_backend: str = "auto",
         symmetries: Sequence[torch.Tensor] | None = None,
-        retrieval_kind: str = "flat",
-        k: int = 1,
-        refine: bool = False,
-        vote: bool = False,
+        retrieval: RetrievalSettings = RetrievalSettings(),
     ) -> None:
         super().__init__()
         # Not logged here: the run logs its whole config with the final test figures at the end
         # (tripose.lit.callbacks.log_run_hparams), one HParams session per run.
-        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries"], logger=False)
-        self.symmetries = symmetries
-        self.retrieval_kind, self.k, self.refine, self.vote = retrieval_kind, k, refine, vote
-        # Overall scalars from torchmetrics (sum states: they reduce across processes).
-        self.metrics = nn.ModuleDict({"cls": ClassificationRate(), "acc": AngularAccuracy(), "err": MeanAngleError()})
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries", "retrieval"], logger=False)
+        self.symmetries, self.retrieval = symmetries, retrieval
         self.last_eval: dict[str, torch.Tensor] = {}
         self.net, self.loss_fn, self.optimizer_factory, self.scheduler_factory = net, loss, optimizer, scheduler
-        self.names, self.retrieval_backend = list(names), retrieval_backend
+        self.names = list(names)
         self._eval: dict[int, list[dict[str, torch.Tensor]]] = {}
         self.last_metrics: dict[str, float] = {}
 
@@ -112,20 +96,13 @@ class TriposeModule(L.LightningModule):
         if 0 not in cat or 1 not in cat:
             return
         db, qs = cat[0], cat[1]
-        res = match(Index(db["f"], self.retrieval_backend, self.retrieval_kind), db["obj"], db["q"], qs["f"], self.k, self.refine,
-                    vote=self.vote)
-        for metric in self.metrics.values():  # this process's queries; compute() sums every rank's states
-            metric.reset()
-            metric.update(res.obj, res.q, qs["obj"], qs["q"])
-        qs, pred = self._gather_queries(qs, {"obj": res.obj, "q": res.q, "distance": res.distance, "template": res.best})
-        m = retrieval_metrics(pred["obj"], pred["q"], qs["obj"], qs["q"], self.names or None, prefix, symmetries=self.symmetries)
-        # The torchmetrics values are the overall ones (equal to retrieval_metrics' on the gathered set).
-        m[f"{prefix}/classification"] = float(self.metrics["cls"].compute())
-        m.update({f"{prefix}/{k}": float(v) for k, v in self.metrics["acc"].compute().items()})
-        m[f"{prefix}/mean_angle_err"] = float(self.metrics["err"].compute())
+        qs = self._gather_queries(qs)  # every rank evaluates the whole set: the same figures everywhere
+        ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], self.retrieval,
+                                  self.names or None, prefix, self.symmetries)
+        m, res = ev.metrics, ev.matches
         self.last_metrics = m
-        self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": pred["obj"], "pred_q": pred["q"],
-                          "distance": pred["distance"], "template": pred["template"]}
+        self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,
+                          "distance": res.distance, "template": res.best}
         main = {k: v for k, v in m.items() if k.count("/") == 1 and not k.endswith("/n")}
         # Every rank holds the same gathered figures, so there is nothing left to reduce.
         self.log_dict(main, prog_bar=False, add_dataloader_idx=False, sync_dist=False)
@@ -133,23 +110,17 @@ class TriposeModule(L.LightningModule):
             keys = ("classification", "acc_10", "acc_20", "acc_40", "mean_angle_err")
             log.info(f"epoch {self.current_epoch}: " + "  ".join(f"{k}={m[f'val/{k}']:.3f}" for k in keys if f"val/{k}" in m))
 
-    def _gather_queries(
-        self, qs: dict[str, torch.Tensor], pred: dict[str, torch.Tensor]
-    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """Under several processes, every rank's query shard and predictions, in set order (by
-        ``index``), so that per-object figures and saved descriptors cover the whole set; in
-        one process, the inputs."""
+    def _gather_queries(self, qs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Under several processes, every rank's query shard in set order (by ``index``), so
+        that the figures and saved descriptors cover the whole set; in one process, ``qs``."""
         world = self.trainer.world_size if self._trainer is not None else 1
         if world == 1 or not torch.distributed.is_available() or not torch.distributed.is_initialized():
-            return qs, pred
-        local = {**{f"q.{k}": v for k, v in qs.items()}, **{f"p.{k}": v for k, v in pred.items()}}
+            return qs
         parts: list[dict[str, torch.Tensor] | None] = [None] * world
-        torch.distributed.all_gather_object(parts, local)
-        full = {k: torch.cat([p[k] for p in parts]) for k in local}
-        order = torch.argsort(full["q.index"])
-        full = {k: v[order] for k, v in full.items()}
-        return ({k[2:]: v for k, v in full.items() if k.startswith("q.")},
-                {k[2:]: v for k, v in full.items() if k.startswith("p.")})
+        torch.distributed.all_gather_object(parts, qs)
+        full = {k: torch.cat([p[k] for p in parts]) for k in qs}
+        order = torch.argsort(full["index"])
+        return {k: v[order] for k, v in full.items()}
 
     def on_validation_epoch_end(self) -> None:
         self._eval_end("val")

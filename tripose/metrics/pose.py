@@ -1,4 +1,6 @@
-"""1-NN recognition metrics: classification rate and angular-error accuracies."""
+"""1-NN recognition figures of a test set: classification rate and angular-error accuracies,
+overall and per object, plain and up to the objects' symmetries (the metric classes of
+:mod:`tripose.metrics.retrieval` compute each figure)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -6,8 +8,9 @@ from collections.abc import Sequence
 import torch
 
 from tripose.geometry.quaternion import quaternion_angle, quaternion_multiply
+from tripose.metrics.retrieval import THRESHOLDS_DEG, AngularAccuracy, ClassificationRate, MeanAngleError
 
-THRESHOLDS_DEG: tuple[int, ...] = (10, 20, 40)
+__all__ = ["THRESHOLDS_DEG", "retrieval_metrics", "symmetric_angle_error"]
 
 
 def retrieval_metrics(
@@ -72,19 +75,20 @@ def _all(pred_obj, err, err_sym, gt_obj, prefix, thresholds) -> dict[str, float]
 
 
 def _metrics(pred_obj, err, gt_obj, prefix, thresholds, suffix) -> dict[str, float]:
-    """Accuracies of one error measure; ``n`` and classification only for the plain one (no suffix)."""
+    """Figures of one error measure; ``n`` and classification only for the plain one (no suffix)."""
     n = len(gt_obj)
     out: dict[str, float] = {} if suffix else {f"{prefix}/n": float(n)}
     if n == 0:
         return out
-    correct = pred_obj == gt_obj
-    nc = int(correct.sum())
+    args = (pred_obj, None, gt_obj, None, err)  # rotations unused: the errors are given
     if not suffix:
-        out[f"{prefix}/classification"] = nc / n
-    for t in thresholds:
-        hit = correct & (err < t)
-        # No correctly classified sample: the paper's fraction is undefined; report 0.
-        out[f"{prefix}/acc_{t}{suffix}"] = float(hit.sum()) / nc if nc else 0.0
-        out[f"{prefix}/acc_{t}_all{suffix}"] = float(hit.sum()) / n
-    out[f"{prefix}/mean_angle_err{suffix}"] = float(err[correct].mean()) if nc else float("nan")
+        cls = ClassificationRate()
+        cls.update(*args)
+        out[f"{prefix}/classification"] = float(cls.compute())
+    acc, mean = AngularAccuracy(thresholds), MeanAngleError()
+    acc.update(*args)
+    mean.update(*args)
+    # No correctly classified sample: the paper's fraction is undefined; AngularAccuracy gives 0.
+    out.update({f"{prefix}/{k}{suffix}": float(v) for k, v in acc.compute().items()})
+    out[f"{prefix}/mean_angle_err{suffix}"] = float(mean.compute())
     return out

@@ -1,9 +1,12 @@
 """Retrieval metrics as torchmetrics ``Metric`` classes: sums as states, so that they add up
-over batches and reduce across processes (DDP) before ``compute``.
+over batches and reduce across processes (DDP) before ``compute``. They are the one
+implementation of each figure: :func:`tripose.metrics.pose.retrieval_metrics` composes them per
+object and per error measure.
 
 Each ``update`` takes the predicted and true objects and rotations of a batch of queries:
-``pred_obj`` (B,), ``pred_q`` (B, 4), ``gt_obj`` (B,), ``gt_q`` (B, 4) (w, x, y, z). They agree
-with :func:`tripose.metrics.pose.retrieval_metrics`, which also breaks results down per object.
+``pred_obj`` (B,), ``pred_q`` (B, 4), ``gt_obj`` (B,), ``gt_q`` (B, 4) (w, x, y, z); and
+optionally ``err`` (B,), the errors in degrees to count instead of the plain angle between
+``pred_q`` and ``gt_q`` (e.g. the error up to the object's symmetries).
 """
 from __future__ import annotations
 
@@ -13,12 +16,18 @@ import torch
 from torchmetrics import Metric
 
 from tripose.geometry.quaternion import quaternion_angle
-from tripose.metrics.pose import THRESHOLDS_DEG
+
+#: The paper's angular-error thresholds, degrees.
+THRESHOLDS_DEG: tuple[int, ...] = (10, 20, 40)
 
 
 def angle_error_deg(pred_q: torch.Tensor, gt_q: torch.Tensor) -> torch.Tensor:
     """(B,) rotation error in degrees between (B, 4) quaternions."""
     return torch.rad2deg(quaternion_angle(pred_q.double(), gt_q.double()))
+
+
+def _errors(pred_q: torch.Tensor, gt_q: torch.Tensor, err: torch.Tensor | None) -> torch.Tensor:
+    return angle_error_deg(pred_q, gt_q) if err is None else err.double()
 
 
 class ClassificationRate(Metric):
@@ -31,7 +40,8 @@ class ClassificationRate(Metric):
         self.add_state("correct", torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("total", torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
 
-    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor) -> None:
+    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor,
+               err: torch.Tensor | None = None) -> None:
         self.correct += (pred_obj == gt_obj).sum()
         self.total += len(gt_obj)
 
@@ -59,9 +69,10 @@ class AngularAccuracy(Metric):
         self.add_state("total", torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("bins", torch.zeros(int(round(180 / bin_deg)), dtype=torch.long), dist_reduce_fx="sum")
 
-    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor) -> None:
+    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor,
+               err: torch.Tensor | None = None) -> None:
         ok = pred_obj == gt_obj
-        err = angle_error_deg(pred_q, gt_q)[ok]
+        err = _errors(pred_q, gt_q, err)[ok]
         t = torch.tensor(self.thresholds, dtype=err.dtype, device=err.device)
         self.hits += (err[:, None] < t[None, :]).sum(0)
         self.correct += ok.sum()
@@ -92,9 +103,10 @@ class MeanAngleError(Metric):
         self.add_state("err_sum", torch.tensor(0.0, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("correct", torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
 
-    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor) -> None:
+    def update(self, pred_obj: torch.Tensor, pred_q: torch.Tensor, gt_obj: torch.Tensor, gt_q: torch.Tensor,
+               err: torch.Tensor | None = None) -> None:
         ok = pred_obj == gt_obj
-        self.err_sum += angle_error_deg(pred_q, gt_q)[ok].sum()
+        self.err_sum += _errors(pred_q, gt_q, err)[ok].sum()
         self.correct += ok.sum()
 
     def compute(self) -> torch.Tensor:

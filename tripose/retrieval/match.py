@@ -44,6 +44,27 @@ class Matches:
             object.__setattr__(self, "best", self.neighbours[:, 0].clamp(min=0))
 
 
+@dataclass(frozen=True)
+class RetrievalSettings:
+    """How queries are matched (the ``retrieval`` config group): the index's ``backend`` and
+    ``kind`` (:class:`~tripose.retrieval.index.Index`), and :func:`match`'s ``k``, ``refine`` and
+    ``vote``. The defaults are the paper's exact 1-NN."""
+
+    backend: str = "auto"
+    kind: str = "flat"
+    k: int = 1
+    refine: bool = False
+    vote: bool = False
+
+    def index(self, descriptors: torch.Tensor) -> Index:
+        """The templates' index under these settings; ``descriptors`` (N, D)."""
+        return Index(descriptors, self.backend, self.kind)
+
+    def match(self, index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor) -> Matches:
+        """:func:`match` under these settings."""
+        return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote)
+
+
 def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """Weighted mean rotation (Markley et al. 2007): the top eigenvector of sum_i w_i q_i q_i^T.
 

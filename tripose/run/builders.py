@@ -17,6 +17,7 @@ from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
+from tripose.retrieval.match import RetrievalSettings
 from tripose.run.config import ConfigError
 
 
@@ -95,13 +96,18 @@ def input_dtype(precision) -> torch.dtype:
 def build_module(cfg: DictConfig, dm: TriposeDataModule) -> TriposeModule:
     """The LightningModule of ``cfg.model``, ``cfg.loss``, ``cfg.optimizer``, ``cfg.scheduler`` and
     ``cfg.retrieval``, for the objects of ``dm``."""
-    r = cfg.retrieval
     return TriposeModule(
         net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
         scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
-        names=dm.names, symmetries=dm.symmetries, retrieval_backend=r.backend,
-        retrieval_kind=r.kind, k=r.k, refine=r.refine, vote=bool(r.get("vote", False)),
+        names=dm.names, symmetries=dm.symmetries, retrieval=retrieval_settings(cfg),
     )
+
+
+def retrieval_settings(cfg: DictConfig) -> RetrievalSettings:
+    """The ``retrieval`` group as :class:`~tripose.retrieval.match.RetrievalSettings`."""
+    r = cfg.retrieval
+    return RetrievalSettings(backend=str(r.backend), kind=str(r.kind), k=int(r.k), refine=bool(r.refine),
+                             vote=bool(r.get("vote", False)))
 
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:

@@ -1,0 +1,58 @@
+"""The one evaluation of descriptors against templates: match, then every figure.
+
+The LightningModule's val/test epochs, ``tripose.evaluate``, its ``export=bop`` and
+``tripose.diagnose``'s ladder all evaluate through :func:`evaluate_descriptors`, so a figure
+means the same wherever it is printed.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from tripose.metrics.pose import retrieval_metrics
+from tripose.retrieval.index import Index
+from tripose.retrieval.match import Matches, RetrievalSettings
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The figures of one query set and what they were computed from.
+
+    Attributes:
+        metrics: :func:`tripose.metrics.pose.retrieval_metrics`' flat dict (``<prefix>/...``).
+        matches: the queries' answers (:class:`tripose.retrieval.match.Matches`).
+        index: the templates' index (reusable for more queries against the same templates).
+    """
+
+    metrics: dict[str, float]
+    matches: Matches
+    index: Index
+
+
+def evaluate_descriptors(
+    f_db: torch.Tensor | None, db_obj: torch.Tensor, db_q: torch.Tensor, f_q: torch.Tensor,
+    gt_obj: torch.Tensor, gt_q: torch.Tensor, settings: RetrievalSettings = RetrievalSettings(),
+    names: Sequence[str] | None = None, prefix: str = "test", symmetries: Sequence[torch.Tensor] | None = None,
+    index: Index | None = None,
+) -> Evaluation:
+    """Matches query descriptors against the templates and computes the figures.
+
+    Args:
+        f_db: (N, D) template descriptors (unused when ``index`` is given).
+        db_obj: (N,) template objects; db_q: (N, 4) template rotations (w, x, y, z).
+        f_q: (Q, D) query descriptors.
+        gt_obj: (Q,) the queries' true objects; gt_q: (Q, 4) their true rotations.
+        settings: the matching (``retrieval``).
+        names: object names for the per-object keys; prefix: the keys' prefix (``val``, ``test``).
+        symmetries: per object, (n_o, 4) symmetry quaternions: adds the ``*_sym`` figures.
+        index: an index already built over the templates' descriptors.
+    """
+    if index is None:
+        if f_db is None:
+            raise ValueError("evaluate_descriptors needs the template descriptors or their index")
+        index = settings.index(f_db)
+    m = settings.match(index, db_obj, db_q, f_q)
+    metrics = retrieval_metrics(m.obj, m.q, gt_obj, gt_q, names, prefix, symmetries=symmetries)
+    return Evaluation(metrics, m, index)
