@@ -121,12 +121,13 @@ def _datamodule(root, tmp_path, channels=("rgb",), fraction=0.5, p_real=0.5):
     from tripose.data.datamodule import TriposeDataModule
     from tripose.data.patches import InputFormat
     from tripose.data.sets import EvalSpec, ViewSpec
+    from tripose.data.triplets import SamplingSpec
 
     return TriposeDataModule(
         BopObjects(root, min_visib=0.5), ViewSpec(db_level=0, train_level=0, inplane=False, distance=0.8),
         PatchSpec(32, CUBE, 1), EvalSpec(per_object=2), EvalSpec(per_object=2), InputFormat(tuple(channels), "fixed", CUBE),
-        background=None, color=Photometric(seed=0), batch_size=16, steps_per_epoch=1, cache_dir=str(tmp_path / "cache"),
-        real_train_fraction=fraction, p_real=p_real,
+        background=None, color=Photometric(seed=0), cache_dir=str(tmp_path / "cache"),
+        sampling=SamplingSpec(batch_size=16, steps_per_epoch=1, real_train_fraction=fraction, p_real=p_real),
     )
 
 

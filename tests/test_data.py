@@ -5,12 +5,11 @@ import pytest
 import torch
 
 from tripose.augment.clutter import RealClutter
-from tripose.augment.inplane import rotate_pose
 from tripose.data.cache import cache_key, load_or_build
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
 from tripose.data.toy import ToyObjects, toy_mesh
 from tripose.data.triplets import TripletSampler, nearest_templates
-from tripose.geometry.quaternion import quaternion_angle
+from tripose.geometry.quaternion import quaternion_angle, rotate_pose
 
 
 def test_toy_objects_deterministic_sized_distinct():

@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from tripose.augment.inplane import InplaneJitter, rotate_patches, rotate_pose
+from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.data.sets import PatchSpec, render_patches
 from tripose.data.toy import toy_mesh
 from tripose.geometry.camera import look_at_rotation
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
+from tripose.geometry.quaternion import (
+    matrix_to_quaternion,
+    quaternion_angle,
+    rotate_pose,
+)
 
 
 def _rz(a: float) -> np.ndarray:

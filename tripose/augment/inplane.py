@@ -14,35 +14,13 @@ import cv2
 import numpy as np
 import torch
 
-from tripose.geometry.quaternion import quaternion_multiply
-
-
-def z_quaternion(angle: torch.Tensor) -> torch.Tensor:
-    """Rotation about the camera's optical axis (z) by ``angle`` radians; (B,) -> (B, 4) (w, x, y, z)."""
-    h = angle / 2
-    z = torch.zeros_like(h)
-    return torch.stack([torch.cos(h), z, z, torch.sin(h)], dim=-1)
-
-
-def rotate_pose(q: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """Object-to-camera rotations after rolling the camera: ``Rz(angle) R``.
-
-    Args:
-        q: (B, 4) quaternions (w, x, y, z).
-        angle: (B,) radians.
-
-    Returns:
-        (B, 4) quaternions.
-    """
-    return quaternion_multiply(z_quaternion(angle.to(q.dtype)), q)
-
 
 def _inverse_maps(angle: torch.Tensor, size: int) -> np.ndarray:
     """(B, 2, 3) affine maps output pixel -> source pixel of a roll by ``angle`` about the centre.
 
     An output pixel p comes from A^T (p - c) + c, with A the 2-D rotation by ``angle`` (the
     upper-left block of Rz(angle), since image x runs right and y down like the camera's: the
-    convention of :func:`rotate_pose`) and c = ((S - 1) / 2, (S - 1) / 2) the patch centre.
+    convention of :func:`tripose.geometry.quaternion.rotate_pose`) and c = ((S - 1) / 2, (S - 1) / 2) the patch centre.
     """
     a = angle.double().numpy()
     c, s = np.cos(a), np.sin(a)

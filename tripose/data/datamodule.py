@@ -32,7 +32,7 @@ from tripose.data.sets import (
 )
 from tripose.data.source import KnowsSymmetries, RealFrames
 from tripose.data.streams import reseed
-from tripose.data.triplets import TripletSampler
+from tripose.data.triplets import SamplingSpec, TripletSampler
 from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.render.lighting import LightSpec
 
@@ -204,18 +204,10 @@ class TriposeDataModule(L.LightningDataModule):
         inplane: random in-plane rolls of the anchors (``augment.inplane_deg``), or None.
         color: photometric jitter of the anchors (``augment.color``), or None.
         background: training background noise (``noise``, :mod:`tripose.augment.noises`, :mod:`tripose.augment.shapes`, :mod:`tripose.augment.real`).
-        batch_size: triplets per step.
-        steps_per_epoch: online batches per epoch.
-        p_same_object: probability that a pusher shows the anchor's object.
-        near_k, p_near: near-pose pushers (see :class:`TripletSampler`).
+        sampling: how the training batches are drawn (:class:`tripose.data.triplets.SamplingSpec`).
         cache_dir: where prepared sets are cached.
         seed: triplet seed (the noise has its own, ``noise.seed``).
         eval_batch_size: patches per eval batch.
-        real_train_fraction: for sources with real frames (BOP), the fraction of real samples
-            (those nearest to a template) that joins S_train; the rest is the test set.
-        p_real: probability that an anchor is a real sample (None: uniform over S_train).
-        p_real_background: probability that a rendered anchor gets the surroundings of a real
-            training crop as background instead of the noise (0: off).
         render_workers: processes that render the sets on a cache miss (same sets for any count).
         real_train_source: another real source of the same objects (BOP's ``train`` or
             ``train_pbr`` split, ``data.train_split``) whose crops all join S_train.
@@ -236,17 +228,10 @@ class TriposeDataModule(L.LightningDataModule):
         background: BackgroundNoise | None,
         inplane: InplaneJitter | None = None,
         color: Photometric | None = None,
-        batch_size: int = 100,
-        steps_per_epoch: int = 100,
-        p_same_object: float = 0.5,
-        near_k: int = 0,
-        p_near: float = 0.5,
+        sampling: SamplingSpec = SamplingSpec(),
         cache_dir: str = ".cache/tripose",
         seed: int = 0,
         eval_batch_size: int = 512,
-        real_train_fraction: float = 0.5,
-        p_real: float | None = None,
-        p_real_background: float = 0.0,
         render_workers: int = 1,
         input_dtype: torch.dtype = torch.float32,
         lighting: LightSpec | None = None,
@@ -261,15 +246,9 @@ class TriposeDataModule(L.LightningDataModule):
         if render_workers < 1:
             raise ValueError(f"render_workers must be >= 1, got {render_workers}")
         self.render_workers = render_workers
-        if batch_size < 1:
-            raise ValueError(f"data.batch_size must be >= 1, got {batch_size}")
-        if steps_per_epoch < 1:
-            raise ValueError(f"data.steps_per_epoch must be >= 1, got {steps_per_epoch}")
         self.objects, self.views, self.patch, self.val_spec, self.test_spec = objects, views, patch, val, test
         self.fmt, self.background, self.inplane, self.color = fmt, background, inplane, color
-        self.real_train_fraction, self.p_real, self.p_real_background = real_train_fraction, p_real, p_real_background
-        self.batch_size, self.steps_per_epoch, self.p_same_object = batch_size, steps_per_epoch, p_same_object
-        self.near_k, self.p_near = near_k, p_near
+        self.sampling = sampling
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
         self.real_test_info: dict | None = None
@@ -322,8 +301,9 @@ class TriposeDataModule(L.LightningDataModule):
         # The training colour channels-last, once, in the set this datamodule owns: the batches
         # gather anchors in that layout (TripletBatches copies a set that is not).
         tr = self.sets["train"] = replace(tr, rgb=tr.rgb.contiguous(memory_format=torch.channels_last))
+        sp = self.sampling
         self._sampler = TripletSampler(
-            tr.obj, tr.q, db.obj, db.q, self.p_same_object, self.near_k, self.p_near, self.seed, tr.real, self.p_real
+            tr.obj, tr.q, db.obj, db.q, sp.p_same_object, sp.near_k, sp.p_near, self.seed, tr.real, sp.p_real
         )
 
     def _add_real(self) -> None:
@@ -340,9 +320,10 @@ class TriposeDataModule(L.LightningDataModule):
             )
         real = SampleSet.from_arrays(arrays, real=True)
         db = self.sets["db"]
-        tr, te = split_real(real.obj, real.q, db.obj, db.q, self.real_train_fraction, self.seed)
+        fraction = self.sampling.real_train_fraction
+        tr, te = split_real(real.obj, real.q, db.obj, db.q, fraction, self.seed)
         if len(te) == 0:
-            raise ValueError(f"data.real_train_fraction={self.real_train_fraction} leaves no real sample for the test set")
+            raise ValueError(f"data.real_train_fraction={fraction} leaves no real sample for the test set")
         if "train" in self.sets:
             extra = []
             if self.real_train_source is not None:
@@ -355,11 +336,12 @@ class TriposeDataModule(L.LightningDataModule):
     def train_dataloader(self) -> DataLoader:
         tr = self.sets["train"]
         clutter = None
-        if self.p_real_background > 0 and tr.real.any():
-            clutter = RealClutter(tr.rgb[tr.real], tr.depth[tr.real], self.p_real_background)
+        sp = self.sampling
+        if sp.p_real_background > 0 and tr.real.any():
+            clutter = RealClutter(tr.rgb[tr.real], tr.depth[tr.real], sp.p_real_background)
         ds = TripletBatches(
             tr, self.sets["db"], self._sampler, self.background, self.fmt,
-            self.batch_size, self.steps_per_epoch, self.inplane, self.color, clutter,
+            sp.batch_size, sp.steps_per_epoch, self.inplane, self.color, clutter,
             base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
             input_dtype=self.input_dtype, occlusion=self.occlusion,
         )

@@ -1,12 +1,45 @@
 """Online triplet sampling: anchor from S_train, puller and pusher from S_db."""
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, NamedTuple
 
 import torch
 
-from tripose.augment.inplane import rotate_pose
-from tripose.geometry.quaternion import quaternion_angle
+from tripose.geometry.quaternion import quaternion_angle, rotate_pose
+
+
+@dataclass(frozen=True)
+class SamplingSpec:
+    """How training batches are drawn: the ``data`` group's sampling keys, read in one place
+    (their ranges are checked with the other config values, :func:`tripose.run.config.validate`).
+
+    Attributes:
+        batch_size: triplets per step; steps_per_epoch: online batches per epoch.
+        p_same_object: probability that a pusher shows the anchor's object.
+        near_k, p_near: near-pose pushers (see :class:`TripletSampler`).
+        real_train_fraction: for sources with real frames, the fraction of real crops (those
+            nearest a template) that joins S_train; the rest is the test set.
+        p_real: probability that an anchor is a real crop (None: uniform over S_train).
+        p_real_background: probability that a rendered anchor gets a real training crop's
+            surroundings as background (:class:`tripose.augment.clutter.RealClutter`; 0: off).
+    """
+
+    batch_size: int = 100
+    steps_per_epoch: int = 100
+    p_same_object: float = 0.5
+    near_k: int = 0
+    p_near: float = 0.5
+    real_train_fraction: float = 0.5
+    p_real: float | None = None
+    p_real_background: float = 0.0
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> SamplingSpec:
+        """The fields found in ``values`` (e.g. the ``data`` config group); the others default.
+        A new sampling key is a new field here and a line in the data configs, nothing else."""
+        return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})
 
 
 class Triplets(NamedTuple):

@@ -99,3 +99,23 @@ def quaternion_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         ],
         dim=-1,
     )
+
+
+def z_quaternion(angle: torch.Tensor) -> torch.Tensor:
+    """Rotation about the camera's optical axis (z) by ``angle`` radians; (B,) -> (B, 4) (w, x, y, z)."""
+    h = angle / 2
+    z = torch.zeros_like(h)
+    return torch.stack([torch.cos(h), z, z, torch.sin(h)], dim=-1)
+
+
+def rotate_pose(q: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Object-to-camera rotations after rolling the camera: ``Rz(angle) R``.
+
+    Args:
+        q: (B, 4) quaternions (w, x, y, z).
+        angle: (B,) radians.
+
+    Returns:
+        (B, 4) quaternions.
+    """
+    return quaternion_multiply(z_quaternion(angle.to(q.dtype)), q)

@@ -8,7 +8,12 @@ from collections.abc import Sequence
 import torch
 
 from tripose.geometry.quaternion import quaternion_angle, quaternion_multiply
-from tripose.metrics.retrieval import THRESHOLDS_DEG, AngularAccuracy, ClassificationRate, MeanAngleError
+from tripose.metrics.retrieval import (
+    THRESHOLDS_DEG,
+    AngularAccuracy,
+    ClassificationRate,
+    MeanAngleError,
+)
 
 __all__ = ["THRESHOLDS_DEG", "retrieval_metrics", "symmetric_angle_error"]
 

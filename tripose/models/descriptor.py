@@ -5,7 +5,7 @@ import torch
 from torch import nn
 
 
-def _conv_out(size: int) -> int:
+def conv_out_side(size: int) -> int:
     """Spatial side after conv 8 -> pool 2 -> conv 5 -> pool 2 (valid convolutions)."""
     return ((size - 7) // 2 - 4) // 2
 
@@ -25,7 +25,7 @@ class DescriptorNet(nn.Module):
             raise ValueError(f"model.in_channels must be >= 1, got {in_channels}")
         if descriptor_dim < 1:
             raise ValueError(f"model.descriptor_dim must be >= 1, got {descriptor_dim}")
-        side = _conv_out(patch_size)
+        side = conv_out_side(patch_size)
         if side < 1:
             raise ValueError(f"patch.size={patch_size} is too small for the network (needs >= 20 px)")
         self.in_channels, self.descriptor_dim, self.patch_size = in_channels, descriptor_dim, patch_size

@@ -15,6 +15,7 @@ from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
 from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.triplets import SamplingSpec
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
 from tripose.retrieval.match import RetrievalSettings
@@ -42,16 +43,9 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         background=instantiate(cfg.noise),
         inplane=InplaneJitter(cfg.augment.inplane_deg),
         color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
-        batch_size=d.batch_size,
-        steps_per_epoch=d.steps_per_epoch,
-        p_same_object=d.p_same_object,
-        near_k=d.near_k,
-        p_near=d.p_near,
+        sampling=SamplingSpec.from_mapping(d),
         cache_dir=cfg.paths.cache_dir,
         seed=cfg.seed,
-        real_train_fraction=d.get("real_train_fraction", 0.5),
-        p_real=d.get("p_real"),
-        p_real_background=d.get("p_real_background", 0.0),
         render_workers=cfg.get("render_workers", 1),
         input_dtype=input_dtype(cfg.trainer.get("precision")),
         lighting=light_spec(cfg),

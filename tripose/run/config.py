@@ -7,7 +7,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tripose.data.crop import check_crop
 from tripose.data.patches import RGB_NORMS, check_channels
-from tripose.models.descriptor import _conv_out
+from tripose.models.descriptor import conv_out_side
 
 
 class ConfigError(ValueError):
@@ -52,7 +52,7 @@ def validate(cfg: DictConfig) -> None:
     if not 0 <= cfg.augment.inplane_deg <= 180:
         raise ConfigError(f"augment.inplane_deg must be in [0, 180] degrees, got {cfg.augment.inplane_deg}")
     size = cfg.patch.size
-    if not isinstance(size, int) or _conv_out(size) < 1:
+    if not isinstance(size, int) or conv_out_side(size) < 1:
         raise ConfigError(f"patch.size={size} is too small for the network (needs an integer >= 20)")
     if not cfg.patch.cube > 0:
         raise ConfigError(f"patch.cube must be > 0 metres, got {cfg.patch.cube}")
