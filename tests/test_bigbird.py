@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tripose.data.bigbird import BigBirdObjects, reproject_depth
-from tripose.data.sets import PatchSpec, render_patches
+from tripose.data.samples import PatchSpec
+from tripose.data.sets import render_patches
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
 

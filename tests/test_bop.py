@@ -12,7 +12,9 @@ import pytest
 import torch
 
 from tripose.data.bop import BopObjects
-from tripose.data.sets import PatchSpec, render_patches, split_real
+from tripose.data.real_split import split_real
+from tripose.data.samples import PatchSpec
+from tripose.data.sets import render_patches
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import (
     matrix_to_quaternion,
@@ -120,7 +122,7 @@ def _datamodule(root, tmp_path, channels=("rgb",), fraction=0.5, p_real=0.5):
     from tripose.augment.photometric import Photometric
     from tripose.data.datamodule import TriposeDataModule
     from tripose.data.patches import InputFormat
-    from tripose.data.sets import EvalSpec, ViewSpec
+    from tripose.data.samples import EvalSpec, ViewSpec
     from tripose.data.triplets import SamplingSpec
 
     return TriposeDataModule(

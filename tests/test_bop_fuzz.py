@@ -62,7 +62,7 @@ def _damage(obj, path: list, op: str, value):
     return obj
 
 
-@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=250, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(which=st.sampled_from(JSONS + IMAGES), path=st.lists(st.integers(0, 50), min_size=0, max_size=6),
        op=st.sampled_from(["drop", "replace"]), value=st.sampled_from(BAD_VALUES), cut=st.floats(0.0, 1.0),
        truncate=st.booleans())

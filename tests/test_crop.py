@@ -11,7 +11,8 @@ import pytest
 from tripose.data.bop import BopObjects
 from tripose.data.crop import box_window, cut_box, cut_centre, mask_box, resolve_crop
 from tripose.data.realcrop import RealCrops
-from tripose.data.sets import PatchSpec, render_patches
+from tripose.data.samples import PatchSpec
+from tripose.data.sets import render_patches
 from tripose.data.toy import ToyObjects
 from tripose.geometry.camera import LINEMOD_K
 from tripose.geometry.quaternion import quaternion_angle_np, quaternion_to_matrix

@@ -6,7 +6,8 @@ import torch
 
 from tripose.augment.clutter import RealClutter
 from tripose.data.cache import cache_key, load_or_build
-from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
+from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.sets import build_sets
 from tripose.data.toy import ToyObjects, toy_mesh
 from tripose.data.triplets import TripletSampler, nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, rotate_pose
@@ -147,7 +148,7 @@ def test_p_real_sets_the_share_of_real_anchors(tiny_sets):
 def test_real_crop_surroundings_behind_rendered_anchors():
     from tripose.data.datamodule import TripletBatches
     from tripose.data.patches import InputFormat
-    from tripose.data.sets import SampleSet
+    from tripose.data.samples import SampleSet
 
     s, n_syn, n_real = 16, 6, 2
     rgb = torch.zeros(n_syn + n_real, 3, s, s, dtype=torch.uint8)

@@ -132,7 +132,8 @@ def test_broken_bop_datasets(bop, tmp_path, breakage, error, match):
 
 @pytest.mark.parametrize("breakage", ["rgb_corrupt", "depth_corrupt", "K_of_another_resolution"])
 def test_failed_real_crops_leave_no_cache_file(bop, tmp_path, breakage):
-    from tripose.data.sets import PatchSpec, build_real
+    from tripose.data.samples import PatchSpec
+    from tripose.data.sets import build_real
 
     root = _copy(bop, tmp_path)
     _break(root, breakage)
@@ -255,7 +256,8 @@ def test_empty_or_repeated_channels(channels, match):
 @pytest.fixture(scope="module")
 def templates(renderer):
     """Two toy objects on a level-0 grid: 12 templates of 32 px (renderer: 64 px = 32 x 2)."""
-    from tripose.data.sets import PatchSpec, SampleSet, grid_rotations, render_patches
+    from tripose.data.samples import PatchSpec, SampleSet
+    from tripose.data.sets import grid_rotations, render_patches
     from tripose.data.toy import ToyObjects
 
     meshes = ToyObjects(2, seed=0).meshes()

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from tripose.augment.inplane import InplaneJitter, rotate_patches
-from tripose.data.sets import PatchSpec, render_patches
+from tripose.data.samples import PatchSpec
+from tripose.data.sets import render_patches
 from tripose.data.toy import toy_mesh
 from tripose.geometry.camera import look_at_rotation
 from tripose.geometry.quaternion import (

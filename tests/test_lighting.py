@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tripose.data.sets import (
-    EvalSpec,
-    PatchSpec,
-    ViewSpec,
-    build_sets,
-    grid_rotations,
-    render_patches,
-)
+from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.sets import build_sets, grid_rotations, render_patches
 from tripose.data.toy import ToyObjects
 from tripose.render.lighting import LightSpec, sample_lights
 

@@ -11,7 +11,8 @@ import trimesh
 from tripose.augment.inplane import rotate_patches
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
-from tripose.data.sets import PatchSpec, render_patches
+from tripose.data.samples import PatchSpec
+from tripose.data.sets import render_patches
 from tripose.geometry.camera import look_at_rotation
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec, build_sets
+from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.sets import build_sets
 from tripose.data.toy import ToyObjects
 from tripose.render.lighting import LightSpec
 from tripose.render.pool import render_in_workers

@@ -24,7 +24,7 @@ from torch import nn
 
 from tripose.data.crop import box_window, check_crop, cut_box
 from tripose.data.patches import InputFormat, extract
-from tripose.data.sets import SampleSet
+from tripose.data.samples import SampleSet
 from tripose.data.view import View
 from tripose.geometry.camera import ray_to_axis_rotation
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix

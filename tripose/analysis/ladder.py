@@ -24,7 +24,7 @@ import torch
 from matplotlib.figure import Figure
 
 from tripose.data.patches import InputFormat
-from tripose.data.sets import SampleSet
+from tripose.data.samples import SampleSet
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
 from tripose.metrics.evaluation import evaluate_descriptors

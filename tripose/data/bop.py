@@ -73,15 +73,19 @@ def _check_models_info(info, path: Path) -> dict[int, dict]:
             raise ValueError(f"{where}: object ids are integers")
         if not isinstance(v, dict):
             raise ValueError(f"{where}: an object's entry is an object of numbers, got {type(v).__name__}")
+        v = dict(v)
         try:
             for key in ("min_x", "min_y", "min_z", "size_x", "size_y", "size_z", "diameter"):
                 if key in v:
-                    _numbers(v[key], 1)
+                    x = v[key] = float(_numbers(v[key], 1)[0])  # [[12.5]] is read as 12.5 from here on
+                    # Millimetres: an object's box within 10 m of its origin; a size above 0.
+                    if not abs(x) <= 1e4 or (key.startswith("size") or key == "diameter") and not x > 0:
+                        raise ValueError(f"{key}={x:g} is not a plausible size in millimetres")
             for m in v.get("symmetries_discrete", []) or []:
                 _numbers(m, 16)
             for c in v.get("symmetries_continuous", []) or []:
                 _numbers(c["axis"], 3), _numbers(c["offset"], 3)
-        except (KeyError, TypeError, ValueError) as e:
+        except (KeyError, TypeError, ValueError, OverflowError) as e:
             raise ValueError(f"{where}: {type(e).__name__}: {e}") from None
         out[int(k)] = v
     return out
@@ -89,7 +93,8 @@ def _check_models_info(info, path: Path) -> dict[int, dict]:
 
 def _check_scene(gt, cam, info, scene_dir: Path) -> None:
     """Checks every entry of a scene's three JSON files up front, so that a malformed one is named
-    by file and frame instead of failing later as a bare KeyError or reshape error."""
+    by file and frame instead of failing later as a bare KeyError or reshape error; one-number
+    values are stored as plain floats (in place)."""
     gt = _entries(gt, scene_dir / "scene_gt.json", "scene GT")
     cam = _entries(cam, scene_dir / "scene_camera.json", "scene camera")
     info = _entries(info, scene_dir / "scene_gt_info.json", "scene GT info")
@@ -101,7 +106,7 @@ def _check_scene(gt, cam, info, scene_dir: Path) -> None:
                 int(g["obj_id"])
                 _numbers(g["cam_R_m2c"], 9)
                 _numbers(g["cam_t_m2c"], 3)
-            except (KeyError, TypeError, ValueError) as e:
+            except (KeyError, TypeError, ValueError, OverflowError) as e:
                 raise ValueError(
                     f"{scene_dir / 'scene_gt.json'}: frame {f}, instance {k} needs obj_id, cam_R_m2c (9 numbers) "
                     f"and cam_t_m2c (3 numbers): {type(e).__name__}: {e}"
@@ -115,8 +120,8 @@ def _check_scene(gt, cam, info, scene_dir: Path) -> None:
                 try:
                     if not isinstance(e, dict):
                         raise TypeError(f"an instance's entry is an object, got {type(e).__name__}")
-                    if "visib_fract" in e:
-                        _numbers(e["visib_fract"], 1)
+                    if "visib_fract" in e:  # as a plain number from here on ([0.9] is read as 0.9)
+                        e["visib_fract"] = float(_numbers(e["visib_fract"], 1)[0])
                     for key in ("bbox_visib", "bbox_obj"):
                         if e.get(key) is not None:
                             _numbers(e[key], 4)
@@ -130,7 +135,7 @@ def _check_scene(gt, cam, info, scene_dir: Path) -> None:
                 if "cam_K" in c:
                     _numbers(c["cam_K"], 9)
                 if "depth_scale" in c:
-                    _numbers(c["depth_scale"], 1)
+                    c["depth_scale"] = float(_numbers(c["depth_scale"], 1)[0])
             except (TypeError, ValueError) as err:
                 raise ValueError(f"{scene_dir / 'scene_camera.json'}: frame {f}: {err}") from None
 
@@ -185,7 +190,10 @@ class BopObjects:
             raise ValueError(f"no ground-truth instances in {split_dir} (every scene_gt.json is empty)")
         for o in self.obj_ids:
             if o not in self.models_info:
-                raise ValueError(f"data.obj_ids: object {o} is not in {self.models_dir / 'models_info.json'}")
+                where = "data.obj_ids" if obj_ids is not None else next(
+                    f"{self.scene_dir(s) / 'scene_gt.json'}" for s, (gt, _, _) in self._gt.items()
+                    if any(int(g["obj_id"]) == o for inst in gt.values() for g in inst))
+                raise ValueError(f"{where}: object {o} is not in {self.models_dir / 'models_info.json'}")
         names = {int(k): str(v) for k, v in (names or {}).items()}
         self._names = [names.get(o, f"obj_{o:02d}") for o in self.obj_ids]
 
@@ -418,7 +426,7 @@ def _read_targets(path: Path) -> set[tuple[int, int, int]]:
     for i, e in enumerate(entries):
         try:
             out.add((int(e["scene_id"]), int(e["im_id"]), int(e["obj_id"])))
-        except (KeyError, TypeError, ValueError) as err:
+        except (KeyError, TypeError, ValueError, OverflowError) as err:
             raise ValueError(f"{path}: entry {i} is not {{scene_id, im_id, obj_id, inst_count}} ({err!r})") from None
     return out
 

@@ -20,16 +20,9 @@ from tripose.augment.packed import BackgroundNoise
 from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
-from tripose.data.sets import (
-    EvalSpec,
-    PatchSpec,
-    SampleSet,
-    ViewSpec,
-    build_real,
-    build_sets,
-    split_real,
-    summary,
-)
+from tripose.data.real_split import split_real
+from tripose.data.samples import EvalSpec, PatchSpec, SampleSet, ViewSpec
+from tripose.data.sets import build_real, build_sets, summary
 from tripose.data.source import KnowsSymmetries, RealFrames
 from tripose.data.streams import reseed
 from tripose.data.triplets import SamplingSpec, TripletSampler

@@ -15,7 +15,7 @@ from tripose.geometry.quaternion import matrix_to_quaternion
 
 
 class RealCrops:
-    """Accumulates real crops into the arrays of :class:`tripose.data.sets.SampleSet`.
+    """Accumulates real crops into the arrays of :class:`tripose.data.samples.SampleSet`.
 
     Args:
         cube: crop cube side, metres.

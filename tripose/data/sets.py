@@ -1,4 +1,5 @@
-"""The sample sets: S_db (templates), S_train (fine synthetic views) and rendered val/test sets.
+"""Building and caching the sample sets: S_db (templates), S_train (fine synthetic views), the
+rendered val/test sets and the real crops (the records are in :mod:`tripose.data.samples`).
 
 All views are rendered on the optical axis at a LineMOD-like camera, directly at the crop
 window of the object's cube (see :func:`tripose.geometry.camera.crop_intrinsics`), then cut
@@ -7,7 +8,7 @@ into patches by :func:`tripose.data.patches.extract`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from functools import partial
 
 import numpy as np
@@ -17,16 +18,16 @@ from tqdm.auto import tqdm
 
 from tripose.augment.noises import SmoothColour
 from tripose.data.cache import load_or_build
-from tripose.data.crop import Cut, box_window, check_crop, cut_centre
+from tripose.data.crop import Cut, box_window, cut_centre
 from tripose.data.patches import extract
-from tripose.data.triplets import nearest_templates
+from tripose.data.samples import EvalSpec, PatchSpec, SampleSet, ViewSpec
 from tripose.geometry.camera import (
     LINEMOD_K,
     crop_intrinsics,
     look_at_rotation,
     project,
 )
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_angle
+from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.geometry.sampling import (
     hemisphere_viewpoints,
     inplane_angles,
@@ -34,122 +35,6 @@ from tripose.geometry.sampling import (
 )
 from tripose.render.lighting import LIT_SETS, LightSpec, sample_lights
 from tripose.render.settings import render_settings
-
-
-@dataclass(frozen=True)
-class ViewSpec:
-    """Viewpoints of the synthetic sets (config group ``views``).
-
-    Attributes:
-        db_level: icosphere subdivisions of the template database (2 = 162 vertices).
-        train_level: icosphere subdivisions of the training views (3 = 642 vertices).
-        inplane: whether training views include the in-plane rotations (templates always do).
-        inplane_max: largest in-plane angle, degrees.
-        inplane_step: step between in-plane angles, degrees.
-        distance: camera distance to the object centre, metres.
-    """
-
-    db_level: int = 2
-    train_level: int = 3
-    inplane: bool = True
-    inplane_max: float = 45.0
-    inplane_step: float = 15.0
-    distance: float = 0.6
-
-
-@dataclass(frozen=True)
-class PatchSpec:
-    """Patch geometry (config group ``patch``, and ``data.crop``).
-
-    Attributes:
-        size: patch side in pixels.
-        cube: cube side in metres (the window of ``centre`` crops; depth is normalised in it).
-        render_scale: views are rendered at ``size * render_scale`` and area-averaged down.
-        crop: ``centre`` (the cube around the object's 3D centre) or ``box`` (a window on the
-            object's 2D box, :mod:`tripose.data.crop`).
-        box_scale: a box crop's window side over the box's larger side.
-    """
-
-    size: int = 64
-    cube: float = 0.4
-    render_scale: int = 2
-    crop: str = "centre"
-    box_scale: float = 1.2
-
-    def __post_init__(self) -> None:
-        check_crop(self.crop)
-        if not self.box_scale >= 1.0:
-            raise ValueError(f"patch.box_scale must be >= 1 (the window holds the box), got {self.box_scale}")
-
-
-@dataclass(frozen=True)
-class EvalSpec:
-    """Random off-grid views for val/test: per-object count, seed, distance jitter (fraction)."""
-
-    per_object: int = 100
-    seed: int = 1000
-    distance_jitter: float = 0.1
-
-
-@dataclass
-class SampleSet:
-    """Patches of one set, as tensors.
-
-    Attributes:
-        rgb: (N, 3, S, S) uint8 colour.
-        depth: (N, 1, S, S) float16 normalised depth in [0, 1].
-        mask: (N, 1, S, S) bool object pixels.
-        obj: (N,) int64 object index (0-based, into the object list).
-        q: (N, 4) float32 object-to-camera rotation, quaternion (w, x, y, z).
-        real: (N,) bool, captured (not rendered) samples. Their mask is the object's where the
-            dataset has masks (BigBIRD), else every pixel inside the photo (BOP), so background
-            fills touch only the studio background, or only padding and uncovered corners.
-        centre: optional (N, 3) float32 object centre in each patch's camera frame, metres.
-        focal: optional (N,) float32 focal length of each patch's camera, patch pixels (with
-            ``centre``: where the object centre projects and how far it is, which the Predictor
-            needs to turn a match into a translation; :class:`tripose.data.crop.Cut`).
-    """
-
-    rgb: torch.Tensor
-    depth: torch.Tensor
-    mask: torch.Tensor
-    obj: torch.Tensor
-    q: torch.Tensor
-    real: torch.Tensor | None = None
-    centre: torch.Tensor | None = None
-    focal: torch.Tensor | None = None
-
-    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal")
-
-    def __post_init__(self) -> None:
-        if self.real is None:
-            self.real = torch.zeros(len(self.obj), dtype=torch.bool)
-
-    def __len__(self) -> int:
-        return len(self.obj)
-
-    @classmethod
-    def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
-        t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
-        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal") if k in a}
-        return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool), **extra)
-
-    def subset(self, idx: torch.Tensor) -> SampleSet:
-        """The samples at ``idx`` (a (K,) index or (N,) bool tensor)."""
-        return SampleSet(*(None if getattr(self, f) is None else getattr(self, f)[idx] for f in self.FIELDS))
-
-    @staticmethod
-    def cat(sets: Sequence[SampleSet]) -> SampleSet:
-        """The sets one after the other (an optional field survives when every set has it)."""
-        def join(f: str) -> torch.Tensor | None:
-            parts = [getattr(s, f) for s in sets]
-            return None if any(p is None for p in parts) else torch.cat(parts)
-
-        return SampleSet(*(join(f) for f in SampleSet.FIELDS))
-
-    def counts(self, num_objects: int) -> list[int]:
-        """Samples per object index."""
-        return torch.bincount(self.obj, minlength=num_objects).tolist()
 
 
 def grid_rotations(level: int, inplane: bool, inplane_max: float, inplane_step: float) -> np.ndarray:
@@ -379,38 +264,6 @@ def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.
         spec["crop"] = {"mode": patch.crop, "box_scale": patch.box_scale}
     return load_or_build(cache_dir, "real", spec,
                          lambda: objects.real_samples(patch.cube, patch.size, patch.crop, patch.box_scale))
-
-
-def split_real(
-    obj: torch.Tensor, q: torch.Tensor, db_obj: torch.Tensor, db_q: torch.Tensor, fraction: float, seed: int = 0
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The paper's split of real samples: per object, the ``fraction`` nearest in pose to a
-    template join S_train, the rest is S_test.
-
-    Ties (equal distances) are broken by a seeded random order.
-
-    Args:
-        obj: (N,) object indices; q: (N, 4) poses of the real samples.
-        db_obj: (M,) and db_q: (M, 4) the templates.
-        fraction: in [0, 1] (``data.real_train_fraction``, checked by
-            :func:`tripose.run.config.validate`); 0 makes every real sample a test sample.
-
-    Returns:
-        (train indices, test indices), both sorted.
-    """
-    near = nearest_templates(obj, q, db_obj, db_q, k=1)[:, 0]
-    dist = quaternion_angle(q, db_q[near]).double()
-    jitter = torch.rand(len(obj), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    train = []
-    for o in obj.unique().tolist():
-        idx = (obj == o).nonzero().squeeze(1)
-        # Sort by distance to the nearest template; equal distances by the seeded random key.
-        order = np.lexsort((jitter[idx].numpy(), dist[idx].numpy()))
-        train.append(idx[torch.from_numpy(order[: int(round(fraction * len(idx)))])])
-    tr = torch.cat(train).sort().values if train else torch.empty(0, dtype=torch.long)
-    keep = torch.ones(len(obj), dtype=torch.bool)
-    keep[tr] = False
-    return tr, keep.nonzero().squeeze(1)
 
 
 def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bool] | None = None) -> str:

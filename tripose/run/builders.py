@@ -14,7 +14,7 @@ from tripose.data.bop import BopObjects
 from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
-from tripose.data.sets import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
 from tripose.data.triplets import SamplingSpec
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
