@@ -53,3 +53,30 @@ def run_tiny(overrides: list[str], tmp_path: Path) -> dict:
     out = tmp_path / "run"
     run(compose([*overrides, f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL], output_dir=out))
     return json.loads((out / "metrics.json").read_text())
+
+
+def check_figures(m: dict, prefix: str = "test", descriptors: Path | None = None) -> None:
+    """Checks relations between a run's figures that any correct evaluation keeps and a broken one
+    (a wrong per-object split, a swapped denominator, a metrics file from another model) misses:
+
+    - acc_10 <= acc_20 <= acc_40, and acc_t_all = acc_t x classification (the paper's acc_t is over
+      the correctly classified queries, acc_t_all over all of them);
+    - the overall figures are the n-weighted means of the per-object ones;
+    - with ``descriptors`` (the run's test_descriptors.npz), classification is the fraction of saved
+      predictions that name the right object, and there is one saved query per counted one.
+    """
+    import numpy as np
+
+    n = m[f"{prefix}/n"]
+    cls = m[f"{prefix}/classification"]
+    assert m[f"{prefix}/acc_10"] <= m[f"{prefix}/acc_20"] <= m[f"{prefix}/acc_40"]
+    for t in (10, 20, 40):
+        assert m[f"{prefix}/acc_{t}_all"] == pytest.approx(m[f"{prefix}/acc_{t}"] * cls, abs=1e-9)
+    objs = sorted({k.split("/")[1] for k in m if k.startswith(f"{prefix}/obj_") and k.endswith("/n")})
+    assert objs and sum(m[f"{prefix}/{o}/n"] for o in objs) == n
+    for key in ("classification", "acc_20_all"):
+        assert sum(m[f"{prefix}/{o}/{key}"] * m[f"{prefix}/{o}/n"] for o in objs) / n == pytest.approx(m[f"{prefix}/{key}"])
+    if descriptors is not None:
+        d = np.load(descriptors)
+        assert len(d["obj"]) == n
+        assert float((d["pred_obj"] == d["obj"]).mean()) == pytest.approx(cls)

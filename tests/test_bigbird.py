@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
+from tests.conftest import check_figures
 from tripose.data.bigbird import BigBirdObjects, reproject_depth
 from tripose.data.samples import PatchSpec
 from tripose.data.sets import render_patches
@@ -121,7 +122,7 @@ def test_tiny_training_on_bigbird(bigbird, tmp_path):
     m = run_tiny(["data=bigbird", f"data.root={bigbird[0]}", "data.cameras=[1,5]", "patch.channels=[rgb,depth,normals]"], tmp_path)
     # 2 objects x 2 cameras x 4 angles = 16 real crops; half are the test set.
     assert m["test/n"] == 8 and m["test/obj_toy_a/n"] == 4
-    assert 0.0 <= m["test/classification"] <= 1.0
+    check_figures(m)
 
 
 def test_box_crops_match_box_cut_renders(bigbird, tmp_path):

@@ -28,7 +28,8 @@ def test_every_experiment_composes_and_instantiates(name, tmp_path):
         pytest.skip(f"{name} reads {cfg.data.root}, absent here")
     net = instantiate(cfg.model)
     loss = instantiate(cfg.loss)
-    assert net.in_channels == 4 if list(cfg.patch.channels) == ["rgb", "depth"] else True
+    planes = {"rgb": 3, "depth": 1, "normals": 3}
+    assert net.in_channels == sum(planes[c] for c in cfg.patch.channels)
     assert loss.kind == cfg.loss.kind
     instantiate(cfg.noise)
     instantiate(cfg.data.objects)

@@ -129,6 +129,26 @@ def test_triplets_puller_nearest_pusher_rules(tiny_sets):
     assert (t.puller != s.puller[t.anchor]).any()  # some rolls do move the puller
 
 
+def test_near_pose_pushers_come_from_the_near_k_pool(tiny_sets):
+    """data.near_k: with p_near=1, every same-object pusher is one of the near_k templates nearest
+    the anchor's pose after the puller (never the puller); with p_near=0 the pushers spread over
+    the object's templates as without a pool."""
+    sets, *_ = tiny_sets
+    tr, db = sets["train"], sets["db"]
+    k = 3
+    near = nearest_templates(tr.obj, tr.q, db.obj, db.q, k=k + 1)  # puller first, then the pool
+    t = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=1.0, near_k=k, p_near=1.0, seed=2).sample(400)
+    pool = near[t.anchor, 1:]
+    assert ((t.pusher[:, None] == pool).any(dim=1)).all() and (t.pusher != t.puller).all()
+    # The pool is near in pose: its pushers are closer to the anchor than uniform ones on average.
+    u = TripletSampler(tr.obj, tr.q, db.obj, db.q, p_same_object=1.0, near_k=k, p_near=0.0, seed=2).sample(400)
+    ang = lambda s: float(quaternion_angle(tr.q[s.anchor], db.q[s.pusher]).mean())  # noqa: E731
+    assert ang(t) < 0.5 * ang(u)
+    assert not ((u.pusher[:, None] == near[u.anchor, 1:]).any(dim=1)).all()
+    with pytest.raises(ValueError, match="data.near_k"):
+        TripletSampler(tr.obj, tr.q, db.obj, db.q, near_k=-1)
+
+
 
 
 def test_p_real_sets_the_share_of_real_anchors(tiny_sets):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import ROOT, SHARED_DATA, TINY_REAL
+from tests.conftest import ROOT, SHARED_DATA, TINY_REAL, check_figures
 from tripose.evaluate import main as evaluate_main
 from tripose.run.folders import RunDirError, compose_run, merge_overrides
 
@@ -58,7 +58,12 @@ def test_evaluate_with_refinement_and_default_output_folder(trained):
     run, cache = trained
     m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "retrieval.k=4", "retrieval.refine=true", "ckpt=last"])
     assert (run / "eval" / "toy" / "metrics.json").is_file()
-    assert 0 <= m["test/acc_20"] <= 1 and m["test/n"] == 12
+    check_figures(m)
+    nn = evaluate_main([f"run_dir={run}", f"paths.cache_dir={cache}", "ckpt=last", f"out={run / 'eval_1nn'}"])
+    # Refinement moves the rotations off the template grid, never the object: a refine that did
+    # nothing would leave the errors as 1-NN's.
+    assert m["test/classification"] == nn["test/classification"] and m["test/n"] == nn["test/n"] == 12
+    assert m["test/mean_angle_err"] != pytest.approx(nn["test/mean_angle_err"], abs=1e-6)
 
 
 def test_bad_run_dirs_and_checkpoints(trained, tmp_path):
@@ -102,7 +107,15 @@ def test_evaluate_a_toy_trained_colour_run_on_real_lmo_frames(tmp_path):
         f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "data=linemod", f"data.root={SHARED_DATA / 'lmo'}",
         "data.obj_ids=[1,5]", "data.real_train_fraction=0",
     ])
-    assert m["test/n"] > 20 and 0 <= m["test/classification"] <= 1
+    # Every GT instance of objects 1 and 5 with visib >= 0.7 (data=linemod's min_visib), counted
+    # here from the BOP files themselves, is a test query.
+    want = 0
+    for scene in (SHARED_DATA / "lmo" / "test").iterdir():
+        gt = json.loads((scene / "scene_gt.json").read_text())
+        info = json.loads((scene / "scene_gt_info.json").read_text())
+        want += sum(g["obj_id"] in (1, 5) and i["visib_fract"] >= 0.7 for f in gt for g, i in zip(gt[f], info[f]))
+    assert m["test/n"] == want > 20
+    check_figures(m)
     assert (run / "eval" / "linemod" / "confusion.png").is_file()
     cfg = compose_run(run, ["data=linemod", f"data.root={SHARED_DATA / 'lmo'}"])
     assert cfg.patch.size == 32 and list(cfg.patch.channels) == ["rgb"]  # the run's own patch settings

@@ -11,8 +11,9 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
-from tests.conftest import ROOT, TINY_REAL
+from tests.conftest import ROOT, TINY_REAL, check_figures
 
 PRESETS = sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
 SLURM_ENV = ("TRIPOSE_SLURM_PARTITION", "TRIPOSE_SLURM_ACCOUNT", "TRIPOSE_SLURM_QOS", "TRIPOSE_SLURM_CONSTRAINT")
@@ -141,7 +142,10 @@ def test_local_submitit_sweep_runs_both_jobs(tmp_path):
     assert sorted("loss=dynamic" in p.name for p in runs) == [False, True]
     for run in runs:
         metrics = json.loads((run / "metrics.json").read_text())
-        assert metrics["train/epochs"] == 1 and 0 <= metrics["test/classification"] <= 1
+        assert metrics["train/epochs"] == 1
+        check_figures(metrics, descriptors=run / "test_descriptors.npz")
+        saved = yaml.safe_load((run / ".hydra" / "config.yaml").read_text())
+        assert saved["loss"]["kind"] == ("dynamic" if "loss=dynamic" in run.name else "static")  # the job its name says
         assert (run / "checkpoints" / "last.ckpt").is_file()
     # One submitit folder per job (named by its process id locally, <array>_<index> on SLURM).
     logs = [d for d in (sweep / ".submitit").iterdir() if list(d.glob("*_log.out"))]

@@ -5,7 +5,6 @@ import math
 import pytest
 import torch
 
-from tripose.geometry.quaternion import quaternion_angle
 from tripose.losses.triplet import (
     DynamicMargin,
     StaticMargin,
@@ -102,5 +101,31 @@ def test_dynamic_margin_uses_sign_free_angle():
     q = torch.nn.functional.normalize(torch.randn(5, 4), dim=1)
     m = DynamicMargin(4.0)(q, -q, torch.zeros(5, dtype=torch.long), torch.zeros(5, dtype=torch.long))
     assert m.abs().max().item() < 1e-3
-    m2 = DynamicMargin(4.0)(q, q.roll(1, 0), torch.zeros(5, dtype=torch.long), torch.zeros(5, dtype=torch.long))
-    torch.testing.assert_close(m2, quaternion_angle(q, q.roll(1, 0)))
+    # Poses made by hand, about the z axis: the margin is the angle between them (90, 180 and 60
+    # degrees here, whatever the quaternions' signs), and the constant for another object.
+    def about_z(deg: float) -> list[float]:
+        return [math.cos(math.radians(deg) / 2), 0.0, 0.0, math.sin(math.radians(deg) / 2)]
+
+    qi = torch.tensor([about_z(0), about_z(0), about_z(30)])
+    qk = torch.tensor([about_z(90), [-v for v in about_z(180)], about_z(-30)])
+    same, other = torch.zeros(3, dtype=torch.long), torch.ones(3, dtype=torch.long)
+    torch.testing.assert_close(DynamicMargin(4.0)(qi, qk, same, same), torch.tensor([math.pi / 2, math.pi, math.pi / 3]))
+    torch.testing.assert_close(DynamicMargin(4.0)(qi, qk, same, other), torch.full((3,), 4.0))
+
+
+def test_loss_backward_in_bfloat16_matches_float32():
+    """Under the CPU trainer's bf16-mixed the descriptors come in bfloat16: the loss and its
+    gradients stay finite and within bfloat16's rounding of the float32 ones."""
+    g = torch.Generator().manual_seed(0)
+    f = torch.randn(3, 16, 8, generator=g)
+    q = torch.nn.functional.normalize(torch.randn(32, 4, generator=g), dim=1)
+    obj = torch.randint(2, (32,), generator=g)
+    grads, losses = {}, {}
+    for dt in (torch.float32, torch.bfloat16):
+        x = f.clone().to(dt).requires_grad_(True)
+        out = TripletPairLoss("dynamic")(x[0], x[1], x[2], q[:16], q[16:], obj[:16], obj[16:])
+        out["loss"].backward()
+        grads[dt], losses[dt] = x.grad.float(), out["loss"].float()
+    assert torch.isfinite(grads[torch.bfloat16]).all() and grads[torch.float32].abs().sum() > 0
+    torch.testing.assert_close(losses[torch.bfloat16], losses[torch.float32], rtol=0.02, atol=0.02)
+    torch.testing.assert_close(grads[torch.bfloat16], grads[torch.float32], rtol=0.05, atol=0.02)

@@ -7,10 +7,9 @@ import pytest
 import torch
 
 from tripose.geometry.quaternion import quaternion_angle
-from tripose.retrieval.index import HAVE_FAISS, Index
+from tripose.retrieval.index import Index
 from tripose.retrieval.match import average_quaternions, match
 
-needs_faiss = pytest.mark.skipif(not HAVE_FAISS, reason="faiss not installed")
 
 
 def _axis_angle(axis, deg):
@@ -20,7 +19,6 @@ def _axis_angle(axis, deg):
     return torch.cat([torch.tensor([math.cos(h)], dtype=torch.float64), math.sin(h) * axis])
 
 
-@needs_faiss
 @pytest.mark.parametrize("kind", ["ivf", "hnsw"])
 def test_approximate_indexes_recall_flat_on_clustered_data(kind):
     g = torch.Generator().manual_seed(0)

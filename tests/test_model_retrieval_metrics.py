@@ -40,7 +40,7 @@ def test_descriptor_gradients_flow():
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
 
 
-@pytest.mark.parametrize("backend", ["torch"] + (["faiss"] if HAVE_FAISS else []))
+@pytest.mark.parametrize("backend", ["torch", "faiss"])
 def test_index_exact_neighbours(backend):
     g = torch.Generator().manual_seed(0)
     db = torch.randn(300, 16, generator=g)
@@ -51,9 +51,12 @@ def test_index_exact_neighbours(backend):
     torch.testing.assert_close(d, brute.topk(3, largest=False).values, atol=1e-4, rtol=1e-4)
 
 
+def test_faiss_is_installed():
+    # faiss-cpu is a hard dependency (pyproject.toml): an install without it is broken, not skipped.
+    assert HAVE_FAISS, "faiss is not importable: pip install faiss-cpu (a tripose dependency)"
+
+
 def test_index_backends_agree():
-    if not HAVE_FAISS:
-        pytest.skip("faiss not installed")
     g = torch.Generator().manual_seed(1)
     db, q = torch.randn(1000, 32, generator=g), torch.randn(50, 32, generator=g)
     assert torch.equal(Index(db, "faiss").search(q, 5)[1], Index(db, "torch").search(q, 5)[1])

@@ -1,11 +1,11 @@
 """notebooks/demo.ipynb runs end to end (small size) in a real Jupyter kernel."""
 from __future__ import annotations
 
-import os
+import json
 
 import pytest
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, check_figures
 
 
 @pytest.mark.slow
@@ -24,5 +24,4 @@ def test_demo_notebook_executes(tmp_path, monkeypatch):
     assert "rotation error" in text and "classification" in text
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert len(images) >= 3  # histogram, confusion matrix, the predicted pose
-    assert (tmp_path / "run" / "eval" / "toy" / "metrics.json").is_file()
-    assert os.environ["TRIPOSE_NOTEBOOK_SMALL"] == "1"
+    check_figures(json.loads((tmp_path / "run" / "eval" / "toy" / "metrics.json").read_text()))

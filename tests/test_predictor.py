@@ -54,6 +54,29 @@ def _scene(p: Predictor, template: int, offset=(0.06, -0.04)):
     return view, bbox, obj, R, X
 
 
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.06, -0.04), (-0.12, 0.09)])
+def test_box_translation_from_the_right_template_recovers_the_centre(runs, offset):
+    """The box-only translation as a pure function, given the right template (a stub match, no
+    network): an object rendered at a template's pose, on or off the optical axis, is put back
+    at its true centre from its silhouette's box alone."""
+    from tripose.data.crop import cut_box
+    from tripose.geometry.camera import translation_from_template
+
+    _, rgb, cache = runs
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    for template in (3, len(p.db) - 5):
+        view, bbox, _, _, X = _scene(p, template, offset)
+        cut = cut_box(view, bbox, 0.6, p.cube, p.size, p.box_scale)
+        got = translation_from_template(cut.Rc, cut.focal, p.db.centre[template].double().numpy(), float(p.db.focal[template]))
+        # Measured: 0.4-1.1% of the distance, and a direction 0.06 degrees off on the axis, up to
+        # 0.6 degrees 14 degrees off it (the silhouette's box is not quite the on-axis template's
+        # box there: perspective). Integer boxes of a ~50 px silhouette account for the rest.
+        # Leaving out the virtual rotation Rc would put it the off-axis angle (14 degrees) off.
+        assert np.linalg.norm(got - X) < 0.02 * np.linalg.norm(X), (got, X)
+        off_ray = np.linalg.norm(np.cross(got / np.linalg.norm(got), X / np.linalg.norm(X)))
+        assert off_ray < (0.004 if offset == (0.0, 0.0) else 0.02), (got, X)
+
+
 @pytest.mark.parametrize("with_depth", [True, False])
 def test_round_trip_recovers_object_rotation_and_translation(runs, with_depth):
     rgbd, rgb, cache = runs

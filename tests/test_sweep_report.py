@@ -5,8 +5,9 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
-from tests.conftest import TINY_REAL
+from tests.conftest import TINY_REAL, check_figures
 from tripose.report import build, find_jobs
 from tripose.report import main as report_main
 
@@ -30,8 +31,10 @@ def test_test_b_sweep_makes_one_run_folder_per_configuration(sweep):
     for j in jobs:
         assert (j.path / "checkpoints" / "last.ckpt").is_file()
         assert list((j.path / "tensorboard").rglob("events.out.tfevents*"))  # one TensorBoard folder per job
-        assert j.metrics["train/epochs"] == 2 and 0 <= j.metrics["test/classification"] <= 1
-        assert (j.path / "test_descriptors.npz").is_file()
+        assert j.metrics["train/epochs"] == 2
+        check_figures(j.metrics, descriptors=j.path / "test_descriptors.npz")
+        saved = yaml.safe_load((j.path / ".hydra" / "config.yaml").read_text())
+        assert j.label == f"loss={saved['loss']['kind']}"  # each folder holds the job its label names
 
 
 def test_report_has_the_table_curves_and_scatters(sweep, tmp_path):
@@ -68,3 +71,28 @@ def test_3d_descriptor_runs_log_the_scatter_figure(sweep):
             acc.Reload()
             tags |= set(acc.Tags().get("images", []))
         assert {"test/descriptors", "test/angle_error_histogram"} <= tags, tags
+
+
+@pytest.mark.slow
+def test_test_a_sweep_turns_in_plane_rotations_off_everywhere(tmp_path):
+    """The paper's test (a): the `without` arm has no in-plane angle in the templates (so none in the
+    pushers), the training views or the rendered test views, and no anchor roll; `with` has them."""
+    tiny = [o for o in TINY_REAL if not o.startswith("views.inplane")]
+    cmd = [sys.executable, "-m", "tripose.train", "-m", "+experiment=test_a", "data.num_objects=2", *tiny,
+           f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    jobs = {j.label: j for j in find_jobs(tmp_path / "sweep")}
+    assert sorted(jobs) == ["+inplane=with", "+inplane=without"]
+    counts = {}
+    for label, j in jobs.items():
+        cfg = yaml.safe_load((j.path / ".hydra" / "config.yaml").read_text())
+        off = label.endswith("without")
+        assert (cfg["views"]["inplane_max"], cfg["augment"]["inplane_deg"]) == ((0.0, 0.0) if off else (45.0, 7.5))
+        # The set table of train.log: templates, training and test views per set.
+        rows = {ln.split()[0]: int(ln.split()[1]) for ln in (j.path / "train.log").read_text().splitlines()
+                if ln.split()[:1] in (["db"], ["train"], ["test"]) and len(ln.split()) > 1 and ln.split()[1].isdigit()}
+        counts[label] = rows
+        check_figures(j.metrics)
+    on, off = counts["+inplane=with"], counts["+inplane=without"]
+    assert on["db"] == 7 * off["db"] and on["train"] == 7 * off["train"]  # 7 in-plane angles, -45..45 by 15

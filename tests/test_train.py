@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from tests.conftest import compose
+from tests.conftest import check_figures, compose
 from tripose.train import run
 
 TINY = [
@@ -19,10 +19,10 @@ def test_tiny_real_training_writes_metrics(tmp_path):
     cfg = compose(TINY + [f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=out)
     m = run(cfg)
     saved = json.loads((out / "metrics.json").read_text())
-    assert saved == pytest.approx(m, nan_ok=True)
-    for k in ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/acc_20_all"):
-        assert 0.0 <= saved[k] <= 1.0
+    assert set(saved) == set(m)  # every figure returned is on disk
+    check_figures(saved, descriptors=out / "test_descriptors.npz")
     assert saved["test/n"] == 12 and saved["test/obj_toy0/n"] == 6
+    assert saved["train/steps"] == 3 and saved["time/fit_s"] > 0
     assert (out / "checkpoints" / "last.ckpt").is_file()
     assert list((out / "tensorboard").rglob("events.out.tfevents*"))
 
@@ -54,7 +54,7 @@ def test_tiny_rgbd_normals_training_and_preview(tmp_path, noise):
     out = tmp_path / "run"
     over = TINY + [f"paths.cache_dir={tmp_path / 'cache'}", "patch.channels=[rgb,depth,normals]", f"noise={noise}"]
     m = run(compose(over, output_dir=out))
-    assert 0.0 <= m["test/classification"] <= 1.0
+    check_figures(m, descriptors=out / "test_descriptors.npz")
     paths = preview(compose(over, output_dir=out), batches=2, count=4)
     assert [p.name for p in paths] == ["batch_0.png", "batch_1.png"]
     img = cv2.imread(str(paths[0]))

@@ -26,7 +26,7 @@ from tripose.data.crop import box_window, check_crop, cut_box
 from tripose.data.patches import InputFormat, extract
 from tripose.data.samples import SampleSet
 from tripose.data.view import View
-from tripose.geometry.camera import ray_to_axis_rotation
+from tripose.geometry.camera import ray_to_axis_rotation, translation_from_template
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
@@ -337,8 +337,8 @@ class Predictor:
             m = self.match_inputs(self.fmt(rgb, d))
             for i, cut in enumerate(cuts):
                 best = int(m.best[i])
-                c = self.db.centre[best].double().numpy()
-                X = cut.Rc.T @ np.array([c[0], c[1], c[2] * cut.focal / float(self.db.focal[best])])
+                X = translation_from_template(cut.Rc, cut.focal, self.db.centre[best].double().numpy(),
+                                              float(self.db.focal[best]))
                 if answers[i] is None or float(m.distance[i]) < answers[i][0]:
                     answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X)
                 zs[i] = float(np.linalg.norm(X))

@@ -19,7 +19,8 @@ class ViewSpec:
     Attributes:
         db_level: icosphere subdivisions of the template database (2 = 162 vertices).
         train_level: icosphere subdivisions of the training views (3 = 642 vertices).
-        inplane: whether training views include the in-plane rotations (templates always do).
+        inplane: whether training views include the in-plane rotations (templates always do, up
+            to ``inplane_max``; 0 leaves every set without in-plane angles).
         inplane_max: largest in-plane angle, degrees.
         inplane_step: step between in-plane angles, degrees.
         distance: camera distance to the object centre, metres.

@@ -98,3 +98,24 @@ def ray_to_axis_rotation(center: np.ndarray) -> np.ndarray:
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     # Rodrigues with sin = s, cos = c.
     return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+
+
+def translation_from_template(Rc: np.ndarray, focal: float, template_centre: np.ndarray, template_focal: float) -> np.ndarray:
+    """The object centre in the camera frame, from a box crop and the template it matched.
+
+    Box crops show the object at the same size in the patch whatever its distance, so a query
+    that looks like a template has its centre at the template's offsets across the patch axis and
+    at the template's depth scaled by the ratio of the two patches' focal lengths (a point X of a
+    patch frame lands at ``focal * X[:2] / X[2]`` from the patch centre).
+
+    Args:
+        Rc: (3, 3) the query cut's virtual camera rotation (camera -> patch frame).
+        focal: the query patch's focal length, patch pixels.
+        template_centre: (3,) the template's object centre in its patch frame, metres.
+        template_focal: the template patch's focal length, patch pixels.
+
+    Returns:
+        (3,) metres, in the camera frame of the query image.
+    """
+    c = np.asarray(template_centre, np.float64)
+    return Rc.T @ np.array([c[0], c[1], c[2] * focal / float(template_focal)])

@@ -1,6 +1,8 @@
 # @package _global_
-# Paper, test (a): in-plane rotations in the training views on / off; static margin, fractal
-# noise, 32-D descriptors. `python -m tripose.train +experiment=test_a -m`.
+# Paper, test (a): with and without in-plane rotations (static margin, fractal noise, 32-D).
+# The two arms (conf/inplane/): `with`, the defaults; `without`, no in-plane angle in the templates, the
+# training views, the pushers or the rendered test views, and no anchor roll.
+# `python -m tripose.train +experiment=test_a -m`.
 defaults:
   - override /noise: fractal
   - override /loss: static
@@ -12,7 +14,7 @@ trainer:
 hydra:
   sweeper:
     params:
-      views.inplane: true,false
+      +inplane: with,without
   sweep:
     subdir: ${hydra.job.override_dirname}
   job:

@@ -1,5 +1,7 @@
 # @package _global_
-# Paper, test (b): descriptor length 3 and 32 x static and dynamic margin.
+# Paper, test (b): descriptor length x margin, 4 arms: model.descriptor_dim 3 or 32 (the network's
+# last layer) x loss static (a constant margin for every pusher) or dynamic (for a same-object
+# pusher the margin is the angle between the two poses; another object's, a constant > pi).
 # `python -m tripose.train +experiment=test_b -m` (toy objects; add data=linemod data.root=... for LineMOD),
 # then `python -m tripose.report outputs/test_b/multiruns/<time>`.
 defaults:

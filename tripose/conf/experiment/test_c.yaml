@@ -1,6 +1,9 @@
 # @package _global_
-# Paper, test (c): synthetic-only training with each background noise. On a BOP root no real
-# crop joins the training batches (data.p_real=0) and every real crop is a test crop.
+# Paper, test (c): synthetic-only training, one arm per background filled behind the training
+# anchors: white (uniform per-pixel noise in colour and depth), shapes (random ellipses and
+# polygons at depths near the object's), fractal (multi-octave gradient noise), real (metric crops
+# of real RGB-D scenes). On a BOP root no real crop joins the training batches (data.p_real=0)
+# and every real crop is a test crop.
 # `python -m tripose.train +experiment=test_c -m` (noise=real reads noise.root, ../shared/data/backgrounds).
 task_name: test_c
 data:

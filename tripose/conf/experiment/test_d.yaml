@@ -1,5 +1,6 @@
 # @package _global_
-# Paper, test (d): input channels depth / normals / depth + normals (no colour).
+# Paper, test (d): the network's input planes, 3 arms, no colour in any: [depth] (depth normalised
+# in the cube, 1 plane), [normals] (surface normals from depth, 3 planes), [depth,normals] (4).
 # `python -m tripose.train +experiment=test_d -m`.
 defaults:
   - override /noise: fractal

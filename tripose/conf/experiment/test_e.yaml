@@ -1,8 +1,10 @@
 # @package _global_
-# Paper, test (e): many objects, static vs dynamic margin. 50 toy objects by default (about
-# 150k rendered views, ~10 min on 2 cores, cached); for BigBIRD: data=bigbird data.root=....
-# `python -m tripose.train +experiment=test_e -m`.
+# Paper, test (e): many objects, static vs dynamic margin (the two arms), without in-plane
+# rotations as the paper ran it (conf/inplane/without.yaml: none in templates, training views,
+# pushers, test views; no anchor roll). 50 toy objects by default (21,300 rendered views,
+# cached); on BigBIRD: `python -m tripose.train +experiment=test_e data=bigbird data.root=<BigBIRD> -m`.
 defaults:
+  - /inplane: without
   - override /noise: fractal
 task_name: test_e
 data:
