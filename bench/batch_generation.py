@@ -21,7 +21,7 @@ from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.augment.packed import BackgroundNoise, NoBackground
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
-from tripose.data.sets import SampleSet
+from tripose.data.samples import SampleSet
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet

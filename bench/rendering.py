@@ -39,7 +39,8 @@ def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
     """Whole template sets (db level 2, 7 in-plane angles: 623 views per object) rendered at 128 px
     and cut into 64 px patches, by one process or by ``render_workers`` spawned processes
     (their start-up, about a second each, included)."""
-    from tripose.data.sets import PatchSpec, grid_rotations, render_patches
+    from tripose.data.samples import PatchSpec
+    from tripose.data.sets import grid_rotations, render_patches
 
     meshes = ToyObjects(objects, seed=0).meshes()
     Rs = grid_rotations(2, True, 45.0, 15.0)

@@ -4,6 +4,7 @@ smooth colour used behind the rendered val/test sets. Each fills packed patches
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 
@@ -52,6 +53,75 @@ def gradient_noise(shape: tuple[int, int, int, int], cells: int, generator: torc
     Wy, Wgy = _axis_weights(h, cells)
     Wx, Wgx = _axis_weights(w, cells)
     return (Wy @ gx @ Wgx.T + Wgy @ gy @ Wx.T) * math.sqrt(2)
+
+
+_F2, _G2 = (math.sqrt(3) - 1) / 2, (3 - math.sqrt(3)) / 6  # 2-D simplex skew and unskew factors
+#: Simplex lattice cells per Perlin cell at the same feature size. A simplex corner reaches only
+#: sqrt(0.5) lattice units (Perlin's, 1) on a lattice whose triangles are smaller than its
+#: squares, so at equal cells it is busier; at 0.55x the cells the two fractal noises' radially
+#: averaged power spectra agree within a total-variation distance of 0.011 and their mean
+#: neighbour differences within 2% (bench/noise_basis.py; 0.5x: 0.007 and 11%).
+SIMPLEX_CELLS = 0.55
+
+
+def _simplex_weights(n: int, cells: float) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Sparse (n*n, L*L) maps from lattice gradients (cos, sin parts) to 2-D simplex noise.
+
+    Each pixel, at (x, y) in lattice units, lies in one triangle of the skewed lattice; each of
+    its 3 corners k contributes max(0, 0.5 - |d_k|^2)^4 (g_k . d_k), with d_k the pixel's offset
+    from the corner and g_k = (cos theta_k, sin theta_k) the corner's gradient (Perlin 2001,
+    Gustavson 2005). Those weights depend on the pixel and the lattice alone, so an octave is
+    two sparse products with the gradients' cosines and sines. L is the lattice side.
+    """
+    t = (torch.arange(n, dtype=torch.float64) + 0.5) * cells / n
+    y, x = torch.meshgrid(t, t, indexing="ij")
+    x, y = x.reshape(-1), y.reshape(-1)
+    skew = (x + y) * _F2
+    i, j = torch.floor(x + skew), torch.floor(y + skew)
+    unskew = (i + j) * _G2
+    x0, y0 = x - (i - unskew), y - (j - unskew)
+    upper = (x0 > y0).double()  # the lower or upper triangle of the cell
+    corners = [(0.0, 0.0), (upper, 1 - upper), (1.0, 1.0)]
+    side = int(cells + math.ceil(2 * cells * _F2)) + 2
+    rows, cols, wx, wy = [], [], [], []
+    pix = torch.arange(n * n)
+    for k, (di, dj) in enumerate(corners):
+        dx = x0 - di + k * _G2
+        dy = y0 - dj + k * _G2
+        w = (0.5 - dx * dx - dy * dy).clamp(min=0) ** 4 * 70.0  # 70: about [-1, 1] overall
+        rows.append(pix)
+        cols.append(((i + di) * side + (j + dj)).long())
+        wx.append(w * dx)
+        wy.append(w * dy)
+    idx = torch.stack([torch.cat(rows), torch.cat(cols)])
+    shape = (n * n, side * side)
+    with warnings.catch_warnings():  # "sparse CSR support is in beta": used here as plain products
+        warnings.simplefilter("ignore", UserWarning)
+        ax = torch.sparse_coo_tensor(idx, torch.cat(wx).float(), shape).coalesce().to_sparse_csr()
+        ay = torch.sparse_coo_tensor(idx, torch.cat(wy).float(), shape).coalesce().to_sparse_csr()
+    return ax, ay, side
+
+
+def simplex_noise(shape: tuple[int, int, int, int], cells: float, generator: torch.Generator,
+                  weights: tuple[torch.Tensor, torch.Tensor, int] | None = None) -> torch.Tensor:
+    """2-D simplex noise (the paper's "fractal noise" basis): random unit gradients on a skewed
+    triangular lattice; about [-1, 1].
+
+    Args:
+        shape: (B, C, S, S) output shape.
+        cells: lattice cells across the patch (> 0; fractional allowed).
+        weights: :func:`_simplex_weights` ``(S, cells)``, when already built.
+
+    Returns:
+        (B, C, S, S) float32 noise.
+    """
+    b, c, h, w = shape
+    if h != w:
+        raise ValueError(f"simplex noise fills square patches, got {h}x{w}")
+    ax, ay, side = weights if weights is not None else _simplex_weights(h, cells)
+    theta = torch.rand((side * side, b * c), generator=generator) * (2 * math.pi)
+    out = torch.sparse.mm(ax, torch.cos(theta)) + torch.sparse.mm(ay, torch.sin(theta))  # (S*S, B*C)
+    return out.T.reshape(b, c, h, w)
 
 
 def _gemm_dtype(name: str) -> torch.dtype:
@@ -112,6 +182,10 @@ class FractalNoise(BackgroundNoise):
             but it changes training (on the toy set the static margin then reached 0.98
             validation classification in 11 epochs, and not within 15 with fresh fields).
         refresh: share of a batch's fields redrawn per call when ``bank > 0``.
+        basis: ``perlin`` (gradient noise on a square lattice, the default: separable, so fast) or
+            ``simplex`` (gradient noise on a triangular lattice, the basis the paper names; the
+            same octaves and stretch, several times slower: docs/design-decisions.md compares
+            the two).
         gemm_dtype: ``float32``, ``bfloat16``, or ``auto`` (bfloat16 where oneDNN runs it natively,
             as on these AVX-512 CPUs: the octaves' GEMMs then take ~3 ms instead of ~6 of a
             300-triplet batch). bfloat16 moved background values by 0.0004 of their [0, 1] range
@@ -123,7 +197,7 @@ class FractalNoise(BackgroundNoise):
 
     def __init__(
         self, base_cells: int = 2, octaves: int = 4, gain: float = 0.5, min_span: float = 0.05, seed: int = 0,
-        bank: int = 0, refresh: float = 0.25, gemm_dtype: str = "float32",
+        bank: int = 0, refresh: float = 0.25, gemm_dtype: str = "float32", basis: str = "perlin",
     ) -> None:
         super().__init__(seed)
         if base_cells < 1:
@@ -139,6 +213,9 @@ class FractalNoise(BackgroundNoise):
         self.base_cells, self.octaves, self.gain, self.min_span = base_cells, octaves, gain, min_span
         self.bank, self.refresh = bank, refresh
         self.gemm_dtype = _gemm_dtype(gemm_dtype)
+        if basis not in ("perlin", "simplex"):
+            raise ValueError(f"noise.basis must be perlin or simplex, got {basis!r}")
+        self.basis = basis
         self._cached: dict[int, tuple] = {}
         self._fields: torch.Tensor | None = None
 
@@ -196,6 +273,8 @@ class FractalNoise(BackgroundNoise):
         into its rows, no block-diagonal zeros); one GEMM with the x-side weights then gives
         every plane: T^T (4B S, 2N) [Wg_x | W_x]^T (2N, S), written in (B, 4, S, S) order.
         """
+        if self.basis == "simplex":
+            return self._simplex_sum(batch, size)
         cells, left, right = self._weights(size)
         n, dt = sum(c + 1 for c in cells), self.gemm_dtype
         t_buf = torch.empty((2 * n, batch * 4, size), dtype=dt)  # [x lattice line, plane, y pixel]
@@ -210,6 +289,17 @@ class FractalNoise(BackgroundNoise):
             at += c + 1
         # T^T is a transposed view, which the GEMM reads as such (no copy).
         return torch.mm(t_buf.view(2 * n, -1).T, right).view(batch, 4, size, size)  # in gemm_dtype
+
+    def _simplex_sum(self, batch: int, size: int) -> torch.Tensor:
+        """(batch, 4, S, S) float32 sums of the octaves' simplex noise, before the stretch."""
+        key = ("simplex", size)
+        if key not in self._cached:
+            self._cached[key] = [(c, _simplex_weights(size, c)) for c in
+                                 (SIMPLEX_CELLS * min(self.base_cells * 2**o, size) for o in range(self.octaves))]
+        out = torch.zeros((batch, 4, size, size))
+        for o, (c, w) in enumerate(self._cached[key]):
+            out.add_(simplex_noise((batch, 4, size, size), c, self.generator, w), alpha=self.gain**o)
+        return out
 
     def draw(self, params, x):
         v = params["values"]
