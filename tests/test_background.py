@@ -126,6 +126,46 @@ def test_gradient_noise_matches_the_per_pixel_definition():
             assert float(n[0, 0, y, x]) == pytest.approx(float(val) * 2**0.5, abs=1e-5)
 
 
+def test_simplex_noise_matches_the_per_pixel_definition():
+    """2-D simplex noise, written out per pixel as Gustavson describes it: skew to the lattice,
+    pick the triangle, sum the three corners' (0.5 - r^2)^4 (g . d), times 70."""
+    import math
+
+    from tripose.augment.noises import simplex_noise
+
+    cells, size = 2.5, 10
+    n = simplex_noise((1, 1, size, size), cells, torch.Generator().manual_seed(4))
+    side = int(cells + math.ceil(2 * cells * (math.sqrt(3) - 1) / 2)) + 2
+    theta = torch.rand((side * side, 1), generator=torch.Generator().manual_seed(4)) * (2 * math.pi)
+    F2, G2 = (math.sqrt(3) - 1) / 2, (3 - math.sqrt(3)) / 6
+    for py in range(size):
+        for px in range(size):
+            x, y = (px + 0.5) * cells / size, (py + 0.5) * cells / size
+            i, j = math.floor(x + (x + y) * F2), math.floor(y + (x + y) * F2)
+            x0, y0 = x - (i - (i + j) * G2), y - (j - (i + j) * G2)
+            i1, j1 = (1, 0) if x0 > y0 else (0, 1)
+            val = 0.0
+            for k, (di, dj) in enumerate(((0, 0), (i1, j1), (1, 1))):
+                dx, dy = x0 - di + k * G2, y0 - dj + k * G2
+                a = float(theta[(i + di) * side + (j + dj), 0])
+                val += max(0.0, 0.5 - dx * dx - dy * dy) ** 4 * (math.cos(a) * dx + math.sin(a) * dy)
+            assert float(n[0, 0, py, px]) == pytest.approx(70 * val, abs=1e-5)
+
+
+def test_fractal_on_either_basis_fills_the_unit_range_with_the_same_texture_scale():
+    x = _batch(64, 64)
+    for basis in ("perlin", "simplex"):
+        f = FractalNoise(seed=0, basis=basis, gemm_dtype="float32")
+        v = f.sample(64, 64)["values"].float()
+        assert 0 <= float(v.min()) and float(v.max()) <= 1 + 1e-5
+        grad = float((v[..., 1:] - v[..., :-1]).abs().mean())
+        assert 0.010 < grad < 0.017, (basis, grad)  # measured 0.0133 (perlin), 0.0129 (simplex)
+        out = f(x)
+        assert torch.equal(f(x, params=f._params), out)  # replayable on either basis
+    with pytest.raises(ValueError, match="noise.basis"):
+        FractalNoise(basis="value")
+
+
 def test_fractal_is_the_gain_weighted_sum_of_octaves():
     f = FractalNoise(base_cells=2, octaves=3, gain=0.5, min_span=1.0, seed=0, bank=0)  # every field fresh
     g = torch.Generator().manual_seed(0)
