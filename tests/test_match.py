@@ -11,7 +11,6 @@ from tripose.retrieval.index import Index
 from tripose.retrieval.match import average_quaternions, match
 
 
-
 def _axis_angle(axis, deg):
     axis = torch.as_tensor(axis, dtype=torch.float64)
     axis = axis / axis.norm()

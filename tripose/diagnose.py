@@ -28,13 +28,7 @@ from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
-from tripose.run.folders import (
-    cpu_bf16,
-    load_network,
-    open_run,
-    parse_run_args,
-    run_cli,
-)
+from tripose.run.folders import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 
 log = logging.getLogger(__name__)
 

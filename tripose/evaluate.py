@@ -33,13 +33,7 @@ from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
-from tripose.run.folders import (
-    cpu_bf16,
-    load_network,
-    open_run,
-    parse_run_args,
-    run_cli,
-)
+from tripose.run.folders import cpu_bf16, load_network, open_run, parse_run_args, run_cli
 from tripose.run.outputs import format_table
 from tripose.run.runtime import keep_freed_memory, resolve_device
 
