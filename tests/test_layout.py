@@ -87,3 +87,16 @@ def test_predictor_and_bop_reader_load_no_opengl():
             "tripose.metrics.bop_errors\nprint(sorted(m for m in ('pyrender', 'OpenGL') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_the_pure_core_imports_no_lightning_hydra_or_opengl():
+    core = ("geometry", "models", "losses", "retrieval", "metrics", "augment")
+    bad = []
+    for pkg in core:
+        for path in (PACKAGE / pkg).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+                bad += [f"{path.relative_to(PACKAGE)}: {n}" for n in names
+                        if n.split(".")[0] in ("lightning", "hydra", "omegaconf", "pyrender", "OpenGL")]
+    assert not bad, bad
