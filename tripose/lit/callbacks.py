@@ -15,6 +15,7 @@ from lightning.pytorch.loggers import TensorBoardLogger
 
 from tripose.analysis.patch_grids import pair_grid, triplet_grid
 from tripose.analysis.plots import angle_error_histogram, descriptor_scatter
+from tripose.data.datamodule import TripletBatches
 from tripose.metrics.retrieval import AngularAccuracy
 
 
@@ -106,19 +107,20 @@ class TrainingTriplets(L.Callback):
         self.every_n_epochs, self.count = every_n_epochs, count
 
     @staticmethod
-    def _dataset(trainer: L.Trainer):
-        loader = trainer.train_dataloader
-        return getattr(loader, "dataset", None)
+    def _dataset(trainer: L.Trainer) -> TripletBatches | None:
+        """The training batches, when they are tripose's (another dataset keeps no raw patches)."""
+        ds = getattr(trainer.train_dataloader, "dataset", None)
+        return ds if isinstance(ds, TripletBatches) else None
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         ds = self._dataset(trainer)
         due = trainer.current_epoch % self.every_n_epochs == 0
-        if ds is not None and hasattr(ds, "want_raw") and trainer.is_global_zero and due:
+        if ds is not None and trainer.is_global_zero and due:
             ds.want_raw = True
 
     def on_train_batch_end(self, trainer: L.Trainer, pl_module: L.LightningModule, outputs, batch, batch_idx: int) -> None:
         ds = self._dataset(trainer)
-        raw = getattr(ds, "last_raw", None)
+        raw = ds.last_raw if ds is not None else None
         if raw is None:
             return
         ds.last_raw = None
