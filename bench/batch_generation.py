@@ -16,29 +16,16 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
+from bench.fake import fake_set
 from bench.timing import bare_step, interleaved_times
 from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.augment.packed import BackgroundNoise, NoBackground
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
-from tripose.data.samples import SampleSet
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
 from tripose.run.runtime import keep_freed_memory
-
-
-def fake_set(n: int, objects: int, size: int, seed: int) -> SampleSet:
-    g = torch.Generator().manual_seed(seed)
-    mask = torch.zeros(n, 1, size, size, dtype=torch.bool)
-    mask[..., size // 4 : 3 * size // 4, size // 4 : 3 * size // 4] = True
-    q = torch.randn(n, 4, generator=g)
-    return SampleSet(
-        rgb=torch.randint(0, 256, (n, 3, size, size), generator=g, dtype=torch.uint8),
-        depth=torch.where(mask, torch.rand(n, 1, size, size, generator=g) * 0.5 + 0.25, 1.0).half(),
-        mask=mask, obj=torch.arange(n) % objects, q=q / q.norm(dim=1, keepdim=True),
-    )
-
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "noise"
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench.batch_generation import fake_set
+from bench.fake import fake_set
 from tripose.data.bop import BopObjects
 from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from bench.batch_generation import fake_set
+from bench.fake import fake_set
 from bench.timing import median_time
 from tripose.data.patches import InputFormat
 from tripose.geometry.camera import LINEMOD_K

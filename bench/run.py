@@ -42,6 +42,23 @@ def _verdict(ok: bool) -> str:
     return "**met**" if ok else "**NOT met**"
 
 
+GPU_HOWTO = ("Measured by `make bench-gpu` (bench/gpu.py, under 5 minutes) on a machine whose `python3` has torch "
+             "with CUDA: the training step of both networks in bf16, CPU batch generation against that step, and the "
+             "Predictor's network and search on the GPU. Where PyPI is out of reach there, `make gpu-wheels` (run where "
+             "it is reachable) puts what batch generation needs besides torch and Lightning in `.whl/`. Its results "
+             "(`bench/results/gpu.json`) appear here on the next `make bench`.")
+
+
+def gpu_section() -> str:
+    """The GPU figures of the last ``make bench-gpu`` (bench/results/gpu.json), else how to get them."""
+    from bench import gpu
+
+    path = ROOT / "bench" / "results" / "gpu.json"
+    if path.is_file():
+        return gpu.report(json.loads(path.read_text())) + "\n\n" + GPU_HOWTO
+    return "## GPU\n\nNo GPU figures yet: no GPU machine was lent to the sessions so far. " + GPU_HOWTO
+
+
 def main() -> None:
     sections, results = [], {"machine": machine()}
     # First, while this process is small: a child forked from a large parent starts with its pages.
@@ -133,10 +150,7 @@ def main() -> None:
     sections[-1] += f"\n\n![validation classification per epoch]({fig.relative_to(ROOT / 'docs')})"
     sections += mem_section
     # --- GPU ----------------------------------------------------------------------------------
-    sections += ["## GPU", (f"{torch.cuda.get_device_name(0)} present, but these benchmarks time the CPU path only."
-                            if torch.cuda.is_available() else
-                            "No GPU on this machine: no GPU figures. `trainer=gpu` (bf16-mixed) runs the same code; "
-                            "no GPU machine was lent to this task to measure it.")]
+    sections.append(gpu_section())
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(
         ["# Benchmarks", "Written by `make bench` (medians after warm-up calls; the process keeps freed memory for reuse "

@@ -18,7 +18,7 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, IterableDataset
 
-from bench.batch_generation import fake_set
+from bench.fake import fake_set
 from bench.timing import bare_step, median_time
 from tripose.augment.noises import FractalNoise
 from tripose.data.datamodule import TripletBatches
