@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 
 from tripose.analysis.plots import curves, save_png
-from tripose.report import read_history
+from tripose.analysis.sweeps import read_history
 
 ROOT = Path(__file__).resolve().parents[1]
 

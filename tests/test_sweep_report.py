@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from tests.conftest import TINY_REAL, check_figures
-from tripose.report import build, find_jobs
+from tripose.analysis.sweeps import build, find_jobs
 from tripose.report import main as report_main
 
 
@@ -46,7 +46,7 @@ def test_report_has_the_table_curves_and_scatters(sweep, tmp_path):
         assert (tmp_path / "report" / name).read_bytes()[:4] == b"\x89PNG", name
         assert f"]({name})" in text
     jobs = find_jobs(sweep)
-    from tripose.report import read_history
+    from tripose.analysis.sweeps import read_history
 
     hist = read_history(jobs[0].path)
     assert [e for e, _ in hist["val/classification"]] == [1, 2]  # one point per validation epoch

@@ -1,13 +1,16 @@
-"""What a finished run prints and writes besides its metrics: the figures table and the test
-descriptors."""
+"""What a finished run or evaluation prints and writes besides its metrics: the figures table,
+the per-object CSV and the test descriptors."""
 from __future__ import annotations
 
+import csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
 from tripose.data.atomic import atomic_path
+from tripose.metrics.retrieval import THRESHOLDS_DEG
 
 
 def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:
@@ -33,3 +36,17 @@ def format_table(metrics: dict[str, float], names: list[str], prefix: str = "tes
             vals.append(f"{int(v):>20d}" if c == "n" and not math.isnan(v) else f"{v:>20.3f}")
         rows.append(f"{label:<12}" + "".join(vals))
     return "\n".join(rows)
+
+
+def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
+    """The per-object figures (and ``all``) as CSV, one row per object."""
+    cols = ["n", "classification", *[f"acc_{t}" for t in THRESHOLDS_DEG], "mean_angle_err"]
+    if f"{prefix}/acc_20_sym" in metrics:
+        cols += ["acc_20_sym", "mean_angle_err_sym"]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["object", *cols])
+    for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
+        if f"{p}/n" in metrics:
+            w.writerow([label, *(f"{metrics.get(f'{p}/{c}', float('nan')):.6g}" for c in cols)])
+    return buf.getvalue()

@@ -1,0 +1,83 @@
+"""``tripose.evaluate ... export=bop``: full 6D poses in the real test frames, BOP19's results CSV,
+and BOP's errors of those poses (:mod:`tripose.metrics.bop_errors`)."""
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig
+from tqdm.auto import tqdm
+
+from tripose.data.atomic import write_text_atomic
+from tripose.retrieval.index import Index
+
+log = logging.getLogger(__name__)
+
+
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path,
+               detections: str | None = None) -> dict[str, float]:
+    """Estimates full 6D poses in the real test frames, as the Predictor does for a user's image;
+    writes the BOP19 results CSV and scores the poses with BOP's errors
+    (:mod:`tripose.metrics.bop_errors`) against the real test instances.
+
+    The boxes are each test instance's own GT box (standing in for a detector; nothing else of
+    the ground truth is used for the estimate), or with ``detections`` a BOP default-detection
+    file's boxes (:mod:`tripose.data.detections`): one estimate per detection, with the
+    detector's score, matched to the test instances by BOP's greedy rule. The object of each
+    estimate is the one tripose recognises. Translations refer to the BOP model's origin (the
+    meshes were centred on their box centre for rendering); ``time`` is the Predictor's per image.
+
+    Returns:
+        ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
+    """
+    from tripose.data.bop import BopObjects, bop_results_csv, results_filename
+    from tripose.data.detections import read_detections
+    from tripose.metrics.bop_errors import PoseErrors
+    from tripose.predictor import Predictor
+
+    objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
+    if info is None or not isinstance(objects, BopObjects):
+        raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
+    p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
+                  bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
+                  crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
+                  device=str(next(net.parameters()).device))
+    errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
+                        {o: objects.models_info[o] for o in objects.obj_ids})
+    targets: dict[tuple[int, int], list[int]] = {}
+    for i in range(len(test)):
+        targets.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(info["inst"][i]))
+    dets = read_detections(detections, objects.obj_ids, objects.frames()) if detections else None
+    frames = sorted(set(targets) | set(dets or {}))
+    rows = []
+    for scene, frame in tqdm(frames, desc="export=bop: frames", leave=False):
+        insts = targets.get((scene, frame), [])
+        if dets is None:
+            boxes, scores = [objects.instance_box(scene, frame, k) for k in insts], None
+        else:
+            found = dets.get((scene, frame), [])
+            boxes, scores = [list(d.bbox) for d in found], [d.score for d in found]
+        rgb, depth, K, _ = objects.read_frame(scene, frame)
+        t0 = time.perf_counter()
+        preds = p.predict(rgb, K, bbox=boxes, depth=depth) if boxes else []
+        dt = time.perf_counter() - t0
+        estimates = []
+        for j, pr in enumerate(preds):
+            obj_id = objects.obj_ids[pr.obj]
+            R = np.asarray(pr.R, np.float64)
+            t_mm = (np.asarray(pr.t) - R @ objects.centre(obj_id)) * 1000.0  # box centre -> model origin
+            score = 1.0 / (1.0 + pr.distance) if scores is None else scores[j]
+            rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": score, "R": R, "t_mm": t_mm, "time": dt})
+            estimates.append((obj_id, R, t_mm, score))
+        gts = [objects.gt_pose(scene, frame, k) for k in insts]
+        if dets is None:  # each target's own estimate
+            for (gt_id, R_g, t_g), (obj_id, R, t_mm, _) in zip(gts, estimates):
+                errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
+        else:
+            errors.add_frame(gts, estimates, K, rgb.shape[1])
+    path = out_dir / results_filename("tripose", Path(str(cfg.data.root)).name, str(cfg.data.split))
+    write_text_atomic(path, bop_results_csv(rows))
+    log.info(f"BOP results ({len(rows)} estimates): {path}")
+    return {"export/bop_rows": float(len(rows)), **errors.scores("test/bop")}
