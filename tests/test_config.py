@@ -9,13 +9,27 @@ from tripose.run.config import ConfigError, validate
 GROUPS = {p.name: sorted(f.stem for f in p.glob("*.yaml")) for p in (ROOT / "conf").iterdir() if p.is_dir()}
 EXPERIMENTS = GROUPS.pop("experiment")
 GROUPS.pop("hydra")
+#: Groups of settings across the config (`# @package _global_`), not in the defaults list: added
+#: with `+group=option`, as the experiments are.
+GLOBAL = {g for g in GROUPS if all((ROOT / "conf" / g / f"{o}.yaml").read_text().startswith("# @package _global_")
+                                   for o in GROUPS[g])}
 
 
 @pytest.mark.parametrize("group,option", [(g, o) for g, opts in GROUPS.items() for o in opts])
 def test_every_group_option_composes(group, option):
+    if group in GLOBAL:
+        validate(compose([f"+{group}={option}"]))
+        return
     cfg = compose([f"{group}={option}"])
     validate(cfg)
     assert cfg[group] is not None
+
+
+def test_the_in_plane_group_switches_every_set_and_the_roll():
+    assert GLOBAL == {"inplane"}
+    on, off = compose(["+inplane=with"]), compose(["+inplane=without"])
+    assert (on.views.inplane_max, on.augment.inplane_deg) == (45.0, 7.5)
+    assert (off.views.inplane_max, off.augment.inplane_deg) == (0.0, 0.0)
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
