@@ -11,6 +11,10 @@ from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
 from tripose.data.atomic import write_text_atomic
+from tripose.data.bop import BopObjects, bop_results_csv, results_filename
+from tripose.data.detections import read_detections
+from tripose.metrics.bop_errors import PoseErrors
+from tripose.predictor import Predictor
 from tripose.retrieval.index import Index
 
 log = logging.getLogger(__name__)
@@ -32,11 +36,6 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     Returns:
         ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
     """
-    from tripose.data.bop import BopObjects, bop_results_csv, results_filename
-    from tripose.data.detections import read_detections
-    from tripose.metrics.bop_errors import PoseErrors
-    from tripose.predictor import Predictor
-
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
     if info is None or not isinstance(objects, BopObjects):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
