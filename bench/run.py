@@ -12,6 +12,7 @@ import torch
 from bench import (
     batch_generation,
     detection_real,
+    lmo_recipe,
     memory,
     patches,
     predictor,
@@ -150,6 +151,7 @@ def main() -> None:
     sections[-1] += f"\n\n![validation classification per epoch]({fig.relative_to(ROOT / 'docs')})"
     sections += mem_section
     # --- GPU ----------------------------------------------------------------------------------
+    sections.append(lmo_recipe.section())  # recorded by `python -m bench.lmo_recipe` (an hour: not run here)
     sections.append(gpu_section())
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(

@@ -1,0 +1,90 @@
+"""The LM-O colour recipe's wall time and test figures, measured as a user gets them (issue 17).
+
+``python -m bench.lmo_recipe [--root ../shared/data/lmo]``: clones this checkout's committed
+``HEAD`` into a temporary folder, runs ``tripose.train +experiment=lmo_colour`` there with an
+empty cache (rendering included), and records the wall time, the prepare and fit times and the
+test figures in ``bench/results/lmo_recipe.json``; ``make bench`` shows them. About an hour on 2
+cores, so it is not part of ``make bench``. ``--record <run_dir> --wall <s>`` records a run made
+the same way by hand instead.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULT = ROOT / "bench" / "results" / "lmo_recipe.json"
+#: The baseline of issue 17: the README's recipe from a fresh clone, before the preset existed.
+BASELINE = {"wall_s": 54 * 60, "prepare_s": 294, "fit_s": 2934}
+KEYS = ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/acc_20_all", "test/mean_angle_err")
+
+
+def record(run_dir: Path, wall_s: float, commit: str) -> dict:
+    """The run's figures and times, written to ``bench/results/lmo_recipe.json`` (atomically)."""
+    m = json.loads((run_dir / "metrics.json").read_text())
+    out = {"commit": commit, "wall_s": wall_s, "prepare_s": m["time/prepare_s"], "fit_s": m["time/fit_s"],
+           "epochs": m["train/epochs"], **{k: m[k] for k in KEYS}}
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    tmp = RESULT.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=2))
+    tmp.replace(RESULT)
+    return out
+
+
+def report(r: dict) -> str:
+    """The markdown section ``make bench`` writes."""
+    minutes = r["wall_s"] / 60
+    verdict = "**met**" if minutes <= 30 else "**NOT met**"
+    return "\n".join([
+        "## LM-O colour recipe: time to its test figures",
+        f"`python -m bench.lmo_recipe` (a fresh clone of {r['commit']}, an empty cache, nothing else running): "
+        "`tripose.train +experiment=lmo_colour data.root=../shared/data/lmo`, rendering included. "
+        f"Target: <= 30 minutes with the same test figures: {verdict}.", "",
+        "| run | wall time | prepare | fit | classification | acc_20 | acc_20_all | acc_40 | mean err |",
+        "|---|---|---|---|---|---|---|---|---|",
+        f"| baseline (issue 17: the README recipe, 150 epochs) | {BASELINE['wall_s'] / 60:.0f} min | {BASELINE['prepare_s']} s | "
+        f"{BASELINE['fit_s']:,} s | - | - | - | - | - |",
+        f"| `+experiment=lmo_colour` ({r['epochs']:.0f} epochs) | {minutes:.1f} min | {r['prepare_s']:.0f} s | {r['fit_s']:,.0f} s | "
+        f"{r['test/classification']:.3f} | {r['test/acc_20']:.3f} | {r['test/acc_20_all']:.3f} | {r['test/acc_40']:.3f} | "
+        f"{r['test/mean_angle_err']:.1f} |",
+    ])
+
+
+def section() -> str:
+    """The section from the last recorded run, or how to record one."""
+    if RESULT.is_file():
+        return report(json.loads(RESULT.read_text()))
+    return ("## LM-O colour recipe: time to its test figures\n\nNot recorded yet: `python -m bench.lmo_recipe` "
+            "(about an hour on 2 cores) records it.")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--root", default=str(ROOT.parent / "shared" / "data" / "lmo"), help="the LM-O BOP root")
+    ap.add_argument("--record", type=Path, help="record this run folder instead of running the recipe")
+    ap.add_argument("--wall", type=float, help="with --record: the run's wall time in seconds")
+    args = ap.parse_args()
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            check=True).stdout.strip()
+    if args.record:
+        if args.wall is None:
+            raise SystemExit("bench.lmo_recipe: --record needs --wall <seconds>")
+        print(report(record(args.record, args.wall, commit)))
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        clone = Path(tmp) / "tripose"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        run_dir = Path(tmp) / "run"
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "tripose.train", "+experiment=lmo_colour", f"data.root={Path(args.root).resolve()}",
+                        f"paths.cache_dir={Path(tmp) / 'cache'}", f"hydra.run.dir={run_dir}"], cwd=clone, check=True)
+        print(report(record(run_dir, time.perf_counter() - t0, commit)))
+
+
+if __name__ == "__main__":
+    main()
