@@ -103,3 +103,40 @@ def test_vote_needs_neighbours():
 
     with pytest.raises(ConfigError, match="retrieval.vote .* needs retrieval.k >= 2"):
         validate(compose(["retrieval.vote=true"]))
+
+
+def test_merge_rolled_keeps_each_querys_most_confident_variant_and_rolls_it_back():
+    import math
+
+    from tripose.geometry.quaternion import quaternion_angle, rotate_pose
+    from tripose.retrieval.match import Matches, merge_rolled
+
+    def about_z(deg: float) -> list[float]:
+        return [math.cos(math.radians(deg) / 2), 0.0, 0.0, math.sin(math.radians(deg) / 2)]
+
+    q = torch.tensor([about_z(10), about_z(20), about_z(30)])
+    plain = Matches(obj=torch.tensor([0, 1, 2]), q=q, distance=torch.tensor([1.0, 0.2, 0.5]),
+                    neighbours=torch.tensor([[0], [1], [2]]), distances=torch.tensor([[1.0], [0.2], [0.5]]))
+    a = math.radians(7.5)
+    # The rolled queries match a template at their rolled pose (Rz(a) R), more confidently for 0 and 2.
+    rq = rotate_pose(torch.tensor([about_z(12), about_z(25), about_z(28)]), torch.full((3,), a))
+    rolled = Matches(obj=torch.tensor([5, 6, 2]), q=rq, distance=torch.tensor([0.4, 0.3, 0.1]),
+                     neighbours=torch.tensor([[7], [8], [9]]), distances=torch.tensor([[0.4], [0.3], [0.1]]))
+    m = merge_rolled(plain, [(a, rolled)])
+    assert m.obj.tolist() == [5, 1, 2] and m.best.tolist() == [7, 1, 9]
+    torch.testing.assert_close(m.distance, torch.tensor([0.4, 0.2, 0.1]))
+    # Rolled back: the winners' rotations are the poses their templates showed before the roll.
+    want = torch.tensor([about_z(12), about_z(20), about_z(28)])
+    assert float(quaternion_angle(m.q, want).max()) < 1e-5
+    assert torch.equal(merge_rolled(plain, []).q, plain.q)
+
+
+def test_inplane_tta_config_is_checked():
+    from tests.conftest import compose
+    from tripose.run.builders import retrieval_settings
+    from tripose.run.config import ConfigError, validate
+
+    assert retrieval_settings(compose(["retrieval.inplane_tta=[-7.5,7.5]"])).inplane_tta == (-7.5, 7.5)
+    for bad in ("[0]", "[200]", "[x]"):
+        with pytest.raises(ConfigError, match="retrieval.inplane_tta"):
+            validate(compose([f"retrieval.inplane_tta={bad}"]))

@@ -38,3 +38,6 @@ retrieval:
   k: 1
   refine: false
   vote: false     # the object the top-k vote for (inverse-distance weights) instead of the top-1's
+  # tripose.evaluate only: each query also matched rolled in-plane by these degrees (e.g. [-7.5, 7.5]);
+  # the most confident variant answers, its rotation rolled back.
+  inplane_tta: []

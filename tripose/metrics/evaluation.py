@@ -13,7 +13,7 @@ import torch
 
 from tripose.metrics.pose import retrieval_metrics
 from tripose.retrieval.index import Index
-from tripose.retrieval.match import Matches, RetrievalSettings
+from tripose.retrieval.match import Matches, RetrievalSettings, merge_rolled
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ def evaluate_descriptors(
     f_db: torch.Tensor | None, db_obj: torch.Tensor, db_q: torch.Tensor, f_q: torch.Tensor,
     gt_obj: torch.Tensor, gt_q: torch.Tensor, settings: RetrievalSettings = RetrievalSettings(),
     names: Sequence[str] | None = None, prefix: str = "test", symmetries: Sequence[torch.Tensor] | None = None,
-    index: Index | None = None,
+    index: Index | None = None, f_rolled: Sequence[tuple[float, torch.Tensor]] = (),
 ) -> Evaluation:
     """Matches query descriptors against the templates and computes the figures.
 
@@ -48,11 +48,15 @@ def evaluate_descriptors(
         names: object names for the per-object keys; prefix: the keys' prefix (``val``, ``test``).
         symmetries: per object, (n_o, 4) symmetry quaternions: adds the ``*_sym`` figures.
         index: an index already built over the templates' descriptors.
+        f_rolled: (angle in radians, (Q, D) descriptors of the queries rolled in-plane by it):
+            each query's most confident variant answers (:func:`tripose.retrieval.match.merge_rolled`).
     """
     if index is None:
         if f_db is None:
             raise ValueError("evaluate_descriptors needs the template descriptors or their index")
         index = settings.index(f_db)
     m = settings.match(index, db_obj, db_q, f_q)
+    if f_rolled:
+        m = merge_rolled(m, [(a, settings.match(index, db_obj, db_q, f)) for a, f in f_rolled])
     metrics = retrieval_metrics(m.obj, m.q, gt_obj, gt_q, names, prefix, symmetries=symmetries)
     return Evaluation(metrics, m, index)

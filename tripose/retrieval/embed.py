@@ -1,10 +1,13 @@
 """Descriptors of many patches: the network in eval mode over chunks, no gradients."""
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections.abc import Callable, Iterable, Sequence
 
 import torch
 from torch import nn
+
+from tripose.augment.inplane import rotate_patches
 
 
 @torch.no_grad()
@@ -29,3 +32,32 @@ def embed(net: nn.Module, batches: Iterable[torch.Tensor], bf16: bool = False) -
     if not out:
         raise ValueError("embed: no input batches")
     return torch.cat(out)
+
+
+def embed_rolled(
+    net: nn.Module, fmt: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], rgb: torch.Tensor, depth: torch.Tensor,
+    mask: torch.Tensor, degrees: Sequence[float], bf16: bool = False, chunk: int = 512,
+) -> list[tuple[float, torch.Tensor]]:
+    """Descriptors of patches rolled in-plane, one set per angle (test-time in-plane variants).
+
+    Args:
+        net: the descriptor network; fmt: raw colour (B, 3, S, S) in [0, 1] and depth (B, 1, S, S)
+            -> network input (:class:`tripose.data.patches.InputFormat`).
+        rgb: (N, 3, S, S) uint8 colour; depth: (N, 1, S, S) normalised depth; mask: (N, 1, S, S) bool.
+        degrees: the rolls. The corners a roll brings in are black and far (nothing is filled there).
+
+    Returns:
+        (angle in radians, (N, D) descriptors) per roll.
+    """
+    out = []
+    for deg in degrees:
+        a = math.radians(float(deg))
+
+        def batches(a: float = a):
+            for i in range(0, len(rgb), chunk):
+                sl = slice(i, i + chunk)
+                r, d, _, _ = rotate_patches(rgb[sl], depth[sl].float(), mask[sl], torch.full((len(rgb[sl]),), a))
+                yield fmt(r, d)
+
+        out.append((a, embed(net, batches(), bf16)))
+    return out

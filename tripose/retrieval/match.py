@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from tripose.geometry.quaternion import quaternion_angle
+from tripose.geometry.quaternion import quaternion_angle, rotate_pose
 from tripose.retrieval.index import Index
 
 
@@ -55,6 +55,9 @@ class RetrievalSettings:
     k: int = 1
     refine: bool = False
     vote: bool = False
+    #: In-plane rolls of each query, degrees, matched besides the query itself (``tripose.evaluate``
+    #: only): the most confident match wins (:func:`merge_rolled`).
+    inplane_tta: tuple[float, ...] = ()
 
     def index(self, descriptors: torch.Tensor) -> Index:
         """The templates' index under these settings; ``descriptors`` (N, D)."""
@@ -126,3 +129,26 @@ def match(
         w = keep / (l2 + 1e-3 * l2_best + 1e-12)
         q = average_quaternions(nq, w)
     return Matches(obj=obj, q=q, distance=d.gather(1, first[:, None])[:, 0], neighbours=i, distances=d, best=best)
+
+
+def merge_rolled(plain: Matches, rolled: list[tuple[float, Matches]]) -> Matches:
+    """Per query, the most confident of its matches: as given, or rolled in-plane by an angle.
+
+    A query rolled by ``a`` looks like the object at ``Rz(a) R`` (:func:`tripose.augment.inplane.rotate_patches`),
+    so a rolled match's rotation is rolled back by ``-a``. The neighbours and their distances stay
+    those of the winning variant.
+
+    Args:
+        plain: the queries' own matches.
+        rolled: (angle in radians, the matches of the queries rolled by it).
+    """
+    obj, q, dist = plain.obj.clone(), plain.q.clone(), plain.distance.clone()
+    nb, nd, best = plain.neighbours.clone(), plain.distances.clone(), plain.best.clone()
+    for angle, m in rolled:
+        win = m.distance < dist
+        if not win.any():
+            continue
+        back = rotate_pose(m.q[win], torch.full((int(win.sum()),), -float(angle), dtype=m.q.dtype))
+        obj[win], q[win], dist[win] = m.obj[win], back, m.distance[win]
+        nb[win], nd[win], best[win] = m.neighbours[win], m.distances[win], m.best[win]
+    return Matches(obj=obj, q=q, distance=dist, neighbours=nb, distances=nd, best=best)

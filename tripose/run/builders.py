@@ -101,7 +101,7 @@ def retrieval_settings(cfg: DictConfig) -> RetrievalSettings:
     """The ``retrieval`` group as :class:`~tripose.retrieval.match.RetrievalSettings`."""
     r = cfg.retrieval
     return RetrievalSettings(backend=str(r.backend), kind=str(r.kind), k=int(r.k), refine=bool(r.refine),
-                             vote=bool(r.get("vote", False)))
+                             vote=bool(r.get("vote", False)), inplane_tta=tuple(float(a) for a in r.get("inplane_tta") or ()))
 
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:

@@ -129,3 +129,6 @@ def validate_retrieval(cfg: DictConfig) -> None:
         raise ConfigError("retrieval.refine averages the top-k rotations and needs retrieval.k >= 2")
     if r.get("vote", False) and int(r.k) < 2:
         raise ConfigError("retrieval.vote lets the top-k vote for the object and needs retrieval.k >= 2")
+    tta = list(r.get("inplane_tta") or [])
+    if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and -180 < a < 180 and a != 0 for a in tta):
+        raise ConfigError(f"retrieval.inplane_tta must list non-zero rolls in degrees within (-180, 180), got {tta}")
