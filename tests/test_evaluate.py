@@ -233,3 +233,24 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
     bad.write_text(json.dumps([{**dets[0], "category_id": 99}]))
     with pytest.raises(ValueError, match=r"bad.json: entry 0: category_id 99 is not an object of this dataset"):
         evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop", f"detections={bad}", f"out={out}"])
+
+
+def test_a_run_saved_before_a_module_moved_still_composes(trained, tmp_path):
+    """Runs trained before the augment/ split saved ``tripose.augment.background.*`` targets: their
+    configs are brought up to date when read (evaluate, predict, diagnose and resume all read them)."""
+    import shutil
+
+    from hydra.utils import instantiate
+
+    from tripose.run.folders import MOVED_TARGETS
+
+    run, cache = trained
+    old = tmp_path / "old_run"
+    shutil.copytree(run / ".hydra", old / ".hydra")
+    saved = (old / ".hydra" / "config.yaml").read_text()
+    assert "tripose.augment.noises.FractalNoise" in saved
+    (old / ".hydra" / "config.yaml").write_text(saved.replace("tripose.augment.noises.FractalNoise",
+                                                              "tripose.augment.background.FractalNoise"))
+    cfg = compose_run(old, [f"paths.cache_dir={cache}"])
+    assert cfg.noise._target_ == MOVED_TARGETS["tripose.augment.background.FractalNoise"]
+    assert type(instantiate(cfg.noise)).__name__ == "FractalNoise"

@@ -106,6 +106,32 @@ def read_overrides(run_dir: str | Path) -> list[str]:
 _LOCAL_KEYS = ("paths", "hydra", "callbacks", "logger", "task_name")
 
 
+#: ``_target_`` paths that moved since a run may have saved them (the augment/ split of stop 20),
+#: mapped to today's. A run's saved config keeps working after a refactor.
+MOVED_TARGETS = {
+    "tripose.augment.background.NoBackground": "tripose.augment.packed.NoBackground",
+    "tripose.augment.background.WhiteNoise": "tripose.augment.noises.WhiteNoise",
+    "tripose.augment.background.FractalNoise": "tripose.augment.noises.FractalNoise",
+    "tripose.augment.background.SmoothColour": "tripose.augment.noises.SmoothColour",
+    "tripose.augment.background.Shapes": "tripose.augment.shapes.Shapes",
+    "tripose.augment.real.RealBackgrounds": "tripose.augment.real.RealBackgrounds.from_folder",
+}
+
+
+def load_saved_config(path: Path) -> DictConfig:
+    """A run's saved ``.hydra/config.yaml``, with :data:`MOVED_TARGETS` brought up to date."""
+    plain = OmegaConf.to_container(OmegaConf.load(path), resolve=False)  # interpolations kept as written
+
+    def walk(node):
+        if isinstance(node, dict):
+            return {k: MOVED_TARGETS.get(v, v) if k == "_target_" and isinstance(v, str) else walk(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [walk(v) for v in node]
+        return node
+
+    return OmegaConf.create(walk(plain))
+
+
 def _drop(cfg: DictConfig, keys: set[str]) -> None:
     """Removes dotted ``keys`` (and subtrees) from ``cfg`` in place, where present."""
     for k in keys:
@@ -142,7 +168,7 @@ def compose_run(run_dir: str | Path, overrides: list[str] = (), output_dir: str 
     OmegaConf.set_struct(cfg, False)
     saved_path = run_dir / ".hydra" / "config.yaml"
     if saved_path.is_file():
-        saved = OmegaConf.load(saved_path)
+        saved = load_saved_config(saved_path)
         # How the run cut its patches belongs to the network, like its patch settings, even when
         # other data replaces the saved data subtree; runs from before data.crop cut centre crops.
         crop = saved.data.get("crop", "centre") if "data" in saved else None

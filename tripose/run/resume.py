@@ -19,7 +19,7 @@ from pathlib import Path
 import yaml
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from tripose.run.folders import RunDirError
+from tripose.run.folders import RunDirError, load_saved_config
 from tripose.run.overrides import override_key
 
 #: Keys a resumed run may change. Everything else must equal what the run was started with.
@@ -62,7 +62,7 @@ def resume_config(
         )
     if cfg.get("ckpt_path"):
         raise ValueError(f"resume= and ckpt_path= are exclusive (resume uses {ckpt})")
-    saved = OmegaConf.load(saved_path)
+    saved = load_saved_config(saved_path)
     problems = []
     if choices and hydra_path.is_file():
         old_choices = (yaml.safe_load(hydra_path.read_text()) or {}).get("hydra", {}).get("runtime", {}).get("choices", {})
