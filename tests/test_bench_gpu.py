@@ -1,0 +1,32 @@
+"""The GPU check's code runs here on the CPU (a dry run: the same functions, no figures kept), and
+its report and the LM-O recipe's section render what was measured."""
+from __future__ import annotations
+
+import torch
+
+from bench import gpu, lmo_recipe
+
+
+def test_gpu_check_functions_run_on_the_cpu_and_report():
+    cpu = torch.device("cpu")
+    steps = gpu.training_step(cpu, batch=4, repeats=2)
+    assert [s["network"].split()[0].rstrip(",") for s in steps] == ["paper", "wide"]
+    assert all(s["ms"] > 0 and s["patches_per_s"] == 3 * 4 / s["ms"] * 1e3 for s in steps)
+    pred = gpu.predictor(cpu, templates=600, detections=3, repeats=2)
+    assert pred["templates"] == 600 and pred["per_detection_ms"] == pred["batch_ms"] / 3
+    r = {"device_name": "cpu", "torch": torch.__version__, "training_step": steps, "predictor": pred,
+         "batch_generation": {"measured": True, "ms": 40.0, "threads": 2}}
+    text = gpu.report(r)
+    wide = steps[1]["ms"]
+    assert f"{100 * 40.0 / (40.0 + wide):.0f}% of a step" in text and "600 templates" in text
+    r["batch_generation"] = {"measured": False, "why": "ModuleNotFoundError: No module named 'kornia'"}
+    assert "not measured here (ModuleNotFoundError" in gpu.report(r)
+
+
+def test_lmo_recipe_section_gives_the_verdict_against_30_minutes():
+    r = {"commit": "abc1234", "wall_s": 2900.0, "prepare_s": 300.0, "fit_s": 2600.0, "epochs": 150.0,
+         "test/classification": 0.9, "test/acc_10": 0.1, "test/acc_20": 0.5, "test/acc_40": 0.8, "test/acc_20_all": 0.45,
+         "test/mean_angle_err": 35.0}
+    text = lmo_recipe.report(r)
+    assert "**NOT met**" in text and "48.3 min" in text and "| 0.900 | 0.500 | 0.450 |" in text
+    assert "**met**" in lmo_recipe.report({**r, "wall_s": 1700.0})
