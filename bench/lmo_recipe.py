@@ -4,8 +4,8 @@
 ``HEAD`` into a temporary folder, runs ``tripose.train +experiment=lmo_colour`` there with an
 empty cache (rendering included), and records the wall time, the prepare and fit times and the
 test figures in ``bench/results/lmo_recipe.json``; ``make bench`` shows them. About an hour on 2
-cores, so it is not part of ``make bench``. ``--record <run_dir> --wall <s>`` records a run made
-the same way by hand instead.
+cores, so it is not part of ``make bench``. ``--record <run_dir> --wall <s> [--commit <rev>]``
+records a run made the same way by hand instead.
 """
 from __future__ import annotations
 
@@ -24,11 +24,11 @@ BASELINE = {"wall_s": 54 * 60, "prepare_s": 294, "fit_s": 2934}
 KEYS = ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "test/acc_20_all", "test/mean_angle_err")
 
 
-def record(run_dir: Path, wall_s: float, commit: str) -> dict:
+def record(run_dir: Path, wall_s: float, commit: str, note: str = "") -> dict:
     """The run's figures and times, written to ``bench/results/lmo_recipe.json`` (atomically)."""
     m = json.loads((run_dir / "metrics.json").read_text())
     out = {"commit": commit, "wall_s": wall_s, "prepare_s": m["time/prepare_s"], "fit_s": m["time/fit_s"],
-           "epochs": m["train/epochs"], **{k: m[k] for k in KEYS}}
+           "epochs": m["train/epochs"], "note": note, **{k: m[k] for k in KEYS}}
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     tmp = RESULT.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=2))
@@ -52,7 +52,7 @@ def report(r: dict) -> str:
         f"| `+experiment=lmo_colour` ({r['epochs']:.0f} epochs) | {minutes:.1f} min | {r['prepare_s']:.0f} s | {r['fit_s']:,.0f} s | "
         f"{r['test/classification']:.3f} | {r['test/acc_20']:.3f} | {r['test/acc_20_all']:.3f} | {r['test/acc_40']:.3f} | "
         f"{r['test/mean_angle_err']:.1f} |",
-    ])
+    ] + ([f"\n{r['note']}"] if r.get("note") else []))
 
 
 def section() -> str:
@@ -68,13 +68,15 @@ def main() -> None:
     ap.add_argument("--root", default=str(ROOT.parent / "shared" / "data" / "lmo"), help="the LM-O BOP root")
     ap.add_argument("--record", type=Path, help="record this run folder instead of running the recipe")
     ap.add_argument("--wall", type=float, help="with --record: the run's wall time in seconds")
+    ap.add_argument("--commit", help="with --record: the commit the run was made from (default: HEAD)")
+    ap.add_argument("--note", default="", help="with --record: what else the reader should know of the run")
     args = ap.parse_args()
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             check=True).stdout.strip()
     if args.record:
         if args.wall is None:
             raise SystemExit("bench.lmo_recipe: --record needs --wall <seconds>")
-        print(report(record(args.record, args.wall, commit)))
+        print(report(record(args.record, args.wall, args.commit or commit, args.note)))
         return
     with tempfile.TemporaryDirectory() as tmp:
         clone = Path(tmp) / "tripose"
