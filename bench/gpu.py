@@ -1,4 +1,4 @@
-"""``make bench-gpu``: the GPU check, in under 5 minutes on one GPU.
+"""``make bench-gpu``: the GPU check, sized for under 5 minutes on one GPU (never run on one yet).
 
 What a GPU changes for tripose, measured the way the CPU benchmarks measure it:
 

@@ -43,7 +43,7 @@ def _verdict(ok: bool) -> str:
     return "**met**" if ok else "**NOT met**"
 
 
-GPU_HOWTO = ("Measured by `make bench-gpu` (bench/gpu.py, under 5 minutes) on a machine whose `python3` has torch "
+GPU_HOWTO = ("Measured by `make bench-gpu` (bench/gpu.py, sized for under 5 minutes; its CPU dry run here takes about 90 s) on a machine whose `python3` has torch "
              "with CUDA: the training step of both networks in bf16, CPU batch generation against that step, and the "
              "Predictor's network and search on the GPU. Where PyPI is out of reach there, `make gpu-wheels` (run where "
              "it is reachable) puts what batch generation needs besides torch and Lightning in `.whl/`. Its results "
