@@ -20,31 +20,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 from pathlib import Path
 
 import torch
 
+from bench.timing import bare_step, median_time
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def _median_ms(fn, device: torch.device, repeats: int, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    _sync(device)
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        _sync(device)
-        ts.append(time.perf_counter() - t)
-    return 1e3 * statistics.median(ts)
+    """Median milliseconds (:func:`bench.timing.median_time`), the device synchronised around each call."""
+    sync = (lambda: torch.cuda.synchronize(device)) if device.type == "cuda" else None
+    return 1e3 * median_time(fn, repeats, warmup, sync)
 
 
 def _batch(n: int, channels: int, size: int, device: torch.device, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -70,17 +59,7 @@ def training_step(device: torch.device, batch: int = 300, size: int = 64, repeat
         x = _batch(batch, net.in_channels, size, device)
         loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
         opt = torch.optim.Adam(net.parameters(), 1e-3)
-
-        def step() -> None:
-            with torch.autocast(device.type, dtype=torch.bfloat16):
-                f = net(x["x"]).float()
-            fa, fp, fk = f.chunk(3)
-            out = loss(fa, fp, fk, x["q_anchor"], x["q_pusher"], x["obj_anchor"], x["obj_pusher"])
-            opt.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            opt.step()
-
-        ms = _median_ms(step, device, repeats)
+        ms = _median_ms(bare_step(net, loss, opt, x, True, device.type), device, repeats)
         rows.append({"network": name, "ms": ms, "patches_per_s": 3 * batch / ms * 1e3})
     return rows
 
