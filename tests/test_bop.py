@@ -7,6 +7,7 @@ import shutil
 import warnings
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -94,6 +95,27 @@ def test_real_crops_match_on_axis_renders(bop, renderer):
     assert min(off) > 10  # the fixture really is off-axis
     assert min(ious) > 0.9, ious
     assert np.mean(ious) > np.mean(ious_raw) + 0.03, (ious, ious_raw)
+
+
+def test_real_crops_silhouettes_are_the_objects_pixels(bop):
+    """Each real crop's silhouette, rendered at its GT pose, covers the object's pixels in the
+    crop (the fixture's frames show the object alone on black) and nothing else, in both crop
+    modes; the photo's mask stays the whole inside of the photo."""
+    root, _ = bop
+    src = BopObjects(root, min_visib=0.5)
+    for crop in ("centre", "box"):
+        a = src.real_samples(CUBE, SIZE, crop)
+        sil, mask = a["silhouette"][:, 0], a["mask"][:, 0]
+        assert sil.shape == mask.shape and sil.dtype == bool
+        assert mask.mean() > 0.95 and not (sil & ~mask).any()
+        lit = a["rgb"].max(axis=1) > 0  # the object's pixels: the frames' background is black
+        # Within a pixel of each other (the photo's edges are anti-aliased, the silhouette is not).
+        grow = lambda m: cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0  # noqa: E731
+        for i in range(len(sil)):
+            assert (sil[i] & grow(lit[i])).sum() >= 0.97 * sil[i].sum(), (crop, i)
+            assert (lit[i] & grow(sil[i])).sum() >= 0.97 * lit[i].sum(), (crop, i)
+            assert _iou(sil[i], lit[i]) > 0.7
+        assert 0.05 < sil.mean() < 0.6
 
 
 def test_split_nearest_to_templates():

@@ -194,6 +194,48 @@ def test_real_crop_surroundings_behind_rendered_anchors():
     assert train.rgb.is_contiguous() and torch.equal(train.rgb, rgb0)  # the caller's set is left as it was
 
 
+def test_real_anchors_surroundings_swapped_within_their_silhouette():
+    """data.p_real_swap: a real anchor with a silhouette keeps the photo's pixels inside it and
+    gets the background fill (here real clutter of the other photo) outside it, in the share p of
+    real anchors; p=0 and a set without silhouettes leave the photos whole, drawing nothing."""
+    from tripose.data.datamodule import TripletBatches
+    from tripose.data.patches import InputFormat
+    from tripose.data.samples import SampleSet
+
+    s, n = 16, 2
+    rgb = torch.randint(256, (n, 3, s, s), generator=torch.Generator().manual_seed(0), dtype=torch.uint8)  # "photos"
+    sil = torch.zeros(n, 1, s, s, dtype=torch.bool)
+    sil[:, :, 5:11, 4:12] = True
+    q = torch.tensor([[1.0, 0, 0, 0]]).repeat(n, 1)
+    obj = torch.zeros(n, dtype=torch.long)
+    real = torch.ones(n, dtype=torch.bool)
+    whole = torch.ones(n, 1, s, s, dtype=torch.bool)
+    train = SampleSet(rgb, torch.ones(n, 1, s, s).half(), whole, obj, q, real, silhouette=sil)
+    db = SampleSet(rgb[:1], torch.ones(1, 1, s, s).half(), whole[:1], obj[:1], q[:1])
+    fmt = InputFormat(("rgb",), "fixed", 0.3)
+
+    def anchors(p_swap, train=train, batch=400):
+        sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
+        clutter = RealClutter(train.rgb, train.depth, 1.0)
+        ds = TripletBatches(train, db, sampler, None, fmt, batch=batch, steps=1, clutter=clutter, p_real_swap=p_swap)
+        state = sampler.generator.get_state()
+        _, raw = ds.make_batch(return_raw=True)
+        sampler.generator.set_state(state)
+        a_idx = sampler.sample(batch).anchor
+        return raw["rgb_anchor"], a_idx
+
+    inside, outside = sil[0, 0], ~sil[0, 0]
+    for p in (0.0, 1.0, 0.5):
+        a, idx = anchors(p)
+        photo = rgb[idx].float() / 255
+        assert torch.equal(a[:, :, inside], photo[:, :, inside])  # the object's pixels are the photo's
+        swapped = (a[:, :, outside] != photo[:, :, outside]).flatten(1).any(1)  # noise photos: a shifted one differs
+        assert abs(float(swapped.float().mean()) - p) < 0.06, p
+    no_sil = SampleSet(rgb, torch.ones(n, 1, s, s).half(), whole, obj, q, real)
+    a, idx = anchors(1.0, train=no_sil)
+    assert torch.equal(a, rgb[idx].float() / 255)
+
+
 @pytest.mark.parametrize("channels", [("rgb", "depth"), ("rgb", "depth", "normals")])
 def test_bfloat16_batches_are_the_float32_batches_rounded(tiny_sets, channels):
     """Under a bf16 trainer the batches come in bfloat16 (the network's input as autocast would

@@ -395,23 +395,35 @@ class BopObjects:
 
         Returns:
             The arrays of :meth:`tripose.data.realcrop.RealCrops.arrays`; the mask marks the
-            pixels inside the photo (BOP gives no object masks).
+            pixels inside the photo (BOP gives no object masks), the silhouette the object's own
+            pixels, rendered at the GT pose (what is in front of the object stays in it).
         """
+        from tripose.render.renderer import Renderer  # on a cache miss only: a cache hit opens no GL
+
         by_frame: dict[tuple[int, int], list] = {}
         for s, f, k, o, R, t, vis in self._kept():
             # Boxes are read up front: a missing one fails before any image is read.
             box = self.instance_box(s, f, k) if crop == "box" else None
             by_frame.setdefault((s, f), []).append((o, R, t, vis, box, k))
         crops = RealCrops(cube, size, crop, box_scale)
-        for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
-            rgb, depth, K, path = self.read_frame(s, f)
-            h, w = rgb.shape[:2]
-            view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
-                        mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
-            for o, R, t, vis, box, k in insts:
-                centre = R @ self.centre(self.obj_ids[o]) + t
-                where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
-                crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box, inst=k)
+        meshes, renderer = self.meshes(), None
+        try:
+            for (s, f), insts in tqdm(by_frame.items(), desc="cut real BOP crops", leave=False):
+                rgb, depth, K, path = self.read_frame(s, f)
+                h, w = rgb.shape[:2]
+                if renderer is None or (renderer.width, renderer.height) != (w, h):
+                    renderer = Renderer(w, h)
+                view = View(rgb=rgb, depth=depth if depth is not None else np.zeros((h, w), np.float32),
+                            mask=np.ones((h, w), bool), K=K, R=np.eye(3), t=np.zeros(3))
+                for o, R, t, vis, box, k in insts:
+                    centre = R @ self.centre(self.obj_ids[o]) + t  # where the box-centred mesh's origin is
+                    where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
+                    renderer.set_mesh(meshes[o])
+                    silhouette = renderer.render(K, R, centre).mask
+                    crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box, inst=k, silhouette=silhouette)
+        finally:
+            if renderer is not None:
+                renderer.close()
         return crops.arrays()
 
 

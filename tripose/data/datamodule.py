@@ -50,9 +50,11 @@ class TripletBatches(IterableDataset):
         batch: int, steps: int, inplane: InplaneJitter | None = None, color: Photometric | None = None,
         clutter: RealClutter | None = None, base_seeds: dict[str, int] | None = None,
         position: Callable[[], tuple[int, int]] | None = None, input_dtype: torch.dtype = torch.float32,
-        occlusion: Occlusion | None = None,
+        occlusion: Occlusion | None = None, p_real_swap: float = 0.0,
     ) -> None:
         self.train, self.db, self.sampler = train, db, sampler
+        # Real anchors whose surroundings may be swapped: only where the set knows their silhouettes.
+        self.p_real_swap = float(p_real_swap) if train.silhouette is not None and train.real.any() else 0.0
         self.input_dtype = input_dtype
         gens = {"sampler": sampler.generator, "background": getattr(background, "generator", None),
                 "color": getattr(color, "generator", None), "occlusion": getattr(occlusion, "generator", None)}
@@ -119,6 +121,12 @@ class TripletBatches(IterableDataset):
         # uint8 (the roll moves a quarter of the bytes), (B, 3, S, S) stored channels-last.
         rgb_a = torch.index_select(self._rgb_hwc, 0, a).permute(0, 3, 1, 2)
         depth_a, mask_a = torch.index_select(tr.depth, 0, a).float(), torch.index_select(tr.mask, 0, a)
+        filled = ~tr.real[a]  # anchors whose surroundings are drawn, not a photo's
+        if self.p_real_swap > 0:
+            swap = tr.real[a] if self.p_real_swap >= 1 else tr.real[a] & (torch.rand(len(a), generator=g) < self.p_real_swap)
+            rows = swap.nonzero().squeeze(1)
+            mask_a[rows] &= torch.index_select(tr.silhouette, 0, a[rows])
+            filled = filled | swap
         if roll is not None:  # roll before filling, so the corners it uncovers get background too
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
         else:
@@ -126,9 +134,9 @@ class TripletBatches(IterableDataset):
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         if self.clutter is not None:
-            rgb_a, depth_a = self.clutter(rgb_a, depth_a, mask_a, ~tr.real[a], g)
+            rgb_a, depth_a = self.clutter(rgb_a, depth_a, mask_a, filled, g)
         if self.occlusion is not None:  # in front of object and background alike; photos have their own
-            rgb_a, depth_a, mask_a, _ = self.occlusion(rgb_a, depth_a, mask_a, ~tr.real[a], *self._occluders, self._clutter)
+            rgb_a, depth_a, mask_a, _ = self.occlusion(rgb_a, depth_a, mask_a, filled, *self._occluders, self._clutter)
         if self.color is not None:  # after the fill: a photo's exposure covers its background too
             rgb_a = self.color(rgb_a)
         # One output buffer in the network's input dtype (bfloat16 under the CPU trainer's
@@ -336,7 +344,7 @@ class TriposeDataModule(L.LightningDataModule):
             tr, self.sets["db"], self._sampler, self.background, self.fmt,
             sp.batch_size, sp.steps_per_epoch, self.inplane, self.color, clutter,
             base_seeds=self._base_seeds, position=self._position if self.trainer is not None else None,
-            input_dtype=self.input_dtype, occlusion=self.occlusion,
+            input_dtype=self.input_dtype, occlusion=self.occlusion, p_real_swap=sp.p_real_swap,
         )
         return DataLoader(ds, batch_size=None, num_workers=0)
 

@@ -85,6 +85,10 @@ class SampleSet:
         focal: optional (N,) float32 focal length of each patch's camera, patch pixels (with
             ``centre``: where the object centre projects and how far it is, which the Predictor
             needs to turn a match into a translation; :class:`tripose.data.crop.Cut`).
+        silhouette: optional (N, 1, S, S) bool, the object's own pixels where ``mask`` is not
+            them: BOP's real crops, whose silhouette is rendered at the GT pose (occluders in
+            front of the object included). It lets training swap a photo's surroundings
+            (``data.p_real_swap``); :meth:`object_mask` falls back to ``mask``.
     """
 
     rgb: torch.Tensor
@@ -95,8 +99,9 @@ class SampleSet:
     real: torch.Tensor | None = None
     centre: torch.Tensor | None = None
     focal: torch.Tensor | None = None
+    silhouette: torch.Tensor | None = None
 
-    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal")
+    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal", "silhouette")
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -108,17 +113,24 @@ class SampleSet:
     @classmethod
     def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
         t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
-        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal") if k in a}
+        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal", "silhouette") if k in a}
         return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool), **extra)
 
     def subset(self, idx: torch.Tensor) -> SampleSet:
         """The samples at ``idx`` (a (K,) index or (N,) bool tensor)."""
         return SampleSet(*(None if getattr(self, f) is None else getattr(self, f)[idx] for f in self.FIELDS))
 
+    def object_mask(self) -> torch.Tensor:
+        """(N, 1, S, S) bool: the object's pixels (``silhouette`` where given, else ``mask``)."""
+        return self.mask if self.silhouette is None else self.silhouette
+
     @staticmethod
     def cat(sets: Sequence[SampleSet]) -> SampleSet:
-        """The sets one after the other (an optional field survives when every set has it)."""
+        """The sets one after the other (an optional field survives when every set has it; a
+        silhouette when any set has one, the others' object masks standing in)."""
         def join(f: str) -> torch.Tensor | None:
+            if f == "silhouette" and any(s.silhouette is not None for s in sets):
+                return torch.cat([s.object_mask() for s in sets])
             parts = [getattr(s, f) for s in sets]
             return None if any(p is None for p in parts) else torch.cat(parts)
 

@@ -24,6 +24,9 @@ class SamplingSpec:
         p_real: probability that an anchor is a real crop (None: uniform over S_train).
         p_real_background: probability that a rendered anchor gets a real training crop's
             surroundings as background (:class:`tripose.augment.clutter.RealClutter`; 0: off).
+        p_real_swap: probability that a real anchor with a silhouette (BOP's crops) loses its
+            photo's surroundings: they are filled as a rendered anchor's are (noise, real
+            clutter, occluders), so that the scene around an object cannot stand in for it.
     """
 
     batch_size: int = 100
@@ -34,6 +37,7 @@ class SamplingSpec:
     real_train_fraction: float = 0.5
     p_real: float | None = None
     p_real_background: float = 0.0
+    p_real_swap: float = 0.0
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> SamplingSpec:

@@ -92,9 +92,10 @@ def validate(cfg: DictConfig) -> None:
                           "set it to 0, or data.protocol=paper for the paper's split")
     if cfg.data.get("train_split") and cfg.data.get("train_split") == cfg.data.get("split"):
         raise ConfigError(f"data.train_split={cfg.data.train_split} is the test split itself (data.split)")
-    p_bg = cfg.data.get("p_real_background", 0.0)
-    if not 0 <= p_bg <= 1:
-        raise ConfigError(f"data.p_real_background must be in [0, 1], got {p_bg}")
+    for key in ("p_real_background", "p_real_swap"):
+        p = cfg.data.get(key, 0.0)
+        if not 0 <= p <= 1:
+            raise ConfigError(f"data.{key} must be in [0, 1], got {p}")
     p_real = cfg.data.get("p_real")
     if p_real is not None and not 0 <= p_real <= 1:
         raise ConfigError(f"data.p_real must be in [0, 1] or null, got {p_real}")

@@ -20,6 +20,7 @@ data:
   real_train_fraction: 0.0  # BOP's protocol; the paper's split: data.protocol=paper data.real_train_fraction=0.5
   p_real: 0.3            # probability that a training anchor is a real crop (of data.train_split)
   p_real_background: 0.5 # probability that a rendered anchor gets a real training crop's clutter as background
+  p_real_swap: 0.0       # probability that a real anchor's photo surroundings are swapped for the fill (its rendered silhouette kept)
   names: {}              # {obj_id: name}; unnamed objects are obj_<id>
   objects:
     _target_: tripose.data.bop.BopObjects

@@ -14,6 +14,7 @@ data:
   real_train_fraction: 0.5
   p_real: 0.3            # probability that a training anchor is a real crop
   p_real_background: 0.5 # probability that a rendered anchor gets a real training crop's clutter as background
+  p_real_swap: 0.0       # probability that a real anchor's photo surroundings are swapped for the fill (its rendered silhouette kept)
   names: {1: ape, 2: benchvise, 3: bowl, 4: camera, 5: can, 6: cat, 7: cup, 8: driller, 9: duck,
           10: eggbox, 11: glue, 12: holepuncher, 13: iron, 14: lamp, 15: phone}
   objects:
