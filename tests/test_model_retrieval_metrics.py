@@ -141,3 +141,37 @@ def test_wide_model_shapes_and_bad_sizes():
         ConvNet(patch_size=60)
     with pytest.raises(ValueError, match=r"ConvNet expects \(B, 4, 64, 64\)"):
         net(torch.randn(2, 3, 64, 64))
+
+
+@pytest.mark.parametrize("pool", ["flatten", "global"])
+def test_residual_model_shapes_identity_start_and_learning(pool):
+    """model=resnet: (B, C, S, S) -> (B, D) at 64 and 96 pixels; each block starts as the
+    identity of its skip path (its last BN at zero); a few Adam steps separate two patch classes."""
+    from tripose.models.resnet import ResidualBlock, ResNet
+
+    for size in (64, 96):
+        net = ResNet(in_channels=3, descriptor_dim=8, patch_size=size, pool=pool).eval()
+        assert net(torch.randn(4, 3, size, size)).shape == (4, 8)
+    block = ResidualBlock(8, 8).eval()
+    x = torch.randn(2, 8, 6, 6)
+    assert torch.equal(block(x), torch.relu(x))
+    with pytest.raises(ValueError, match="patch.size=72 must be a positive multiple of 16"):
+        ResNet(patch_size=72)
+    with pytest.raises(ValueError, match="model.pool: unknown 'max'"):
+        ResNet(pool="max")
+    with pytest.raises(ValueError, match=r"ResNet expects \(B, 3, 64, 64\)"):
+        ResNet()(torch.randn(2, 4, 64, 64))
+    torch.manual_seed(0)
+    net = ResNet(in_channels=1, descriptor_dim=2, patch_size=32, widths=(8, 16), pool=pool)
+    x = torch.randn(32, 1, 32, 32)
+    x[16:, :, :16] += 2.0  # class 1: a bright upper half
+    target = torch.tensor([[1.0, 0.0]] * 16 + [[0.0, 1.0]] * 16)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    losses = []
+    for _ in range(30):
+        loss = torch.nn.functional.mse_loss(net(x), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.2 * losses[0]
