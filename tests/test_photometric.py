@@ -46,8 +46,29 @@ def test_blur_and_noise_change_texture_not_mean():
 @pytest.mark.parametrize("kwargs, key", [
     ({"gain": (0.0, 1.0)}, "augment.color.gain"), ({"gain": (1.2, 0.4)}, "augment.color.gain"),
     ({"contrast": 1.5}, "augment.color.contrast"), ({"p_blur": 2.0}, "augment.color.p_blur"),
-    ({"noise": -1.0}, "augment.color.noise"),
+    ({"noise": -1.0}, "augment.color.noise"), ({"object_gain": (0.0, 1.0)}, "augment.color.object_gain"),
+    ({"object_gain": (1.0, 0.5)}, "augment.color.object_gain"),
 ])
 def test_bad_values_name_the_key(kwargs, key):
     with pytest.raises(ValueError, match=key):
         Photometric(**kwargs)
+
+
+def test_object_gain_scales_the_eligible_objects_alone():
+    """augment.color.object_gain: object pixels of eligible patches times one gain each, within
+    the range; their backgrounds and the other patches untouched; off, nothing is drawn."""
+    x = torch.full((40, 3, 8, 8), 0.5)
+    mask = torch.zeros(40, 1, 8, 8, dtype=torch.bool)
+    mask[:, :, 2:6, 2:6] = True
+    eligible = torch.arange(40) % 2 == 0
+    aug = Photometric(object_gain=(0.4, 0.8), seed=0)
+    y = aug.scale_objects(x, mask, eligible)
+    inside = y[:, :, 2:6, 2:6].flatten(1)
+    gains = inside[:, 0] / 0.5
+    assert torch.allclose(inside, inside[:, :1].expand_as(inside))  # one gain per patch
+    assert bool(((gains >= 0.4 - 1e-6) & (gains <= 0.8 + 1e-6))[eligible].all()) and float(gains[eligible].std()) > 0.05
+    assert torch.equal(y[~eligible], x[~eligible])
+    assert torch.equal(y.masked_select(~mask.expand_as(y)), x.masked_select(~mask.expand_as(x)))
+    off = Photometric(seed=0)
+    state = off.generator.get_state()
+    assert off.scale_objects(x, mask, eligible) is x and torch.equal(off.generator.get_state(), state)

@@ -38,6 +38,10 @@ class Photometric:
         p_blur: probability of a Gaussian blur, with sigma U(blur_sigma) pixels.
         blur_sigma: (lo, hi) blur sigma.
         noise: largest std of additive Gaussian pixel noise (drawn U(0, noise) per sample).
+        object_gain: optional (lo, hi): before the background fill, each rendered anchor's object
+            pixels alone are scaled by U(lo, hi) (:meth:`scale_objects`). A scan's texture is
+            not the photo's exposure of the object, while its surroundings are the photo's own;
+            the gain above scales object and background together. None: off (nothing drawn).
         seed: the generator's seed.
     """
 
@@ -50,6 +54,7 @@ class Photometric:
         p_blur: float = 0.3,
         blur_sigma: tuple[float, float] = (0.3, 1.2),
         noise: float = 0.03,
+        object_gain: tuple[float, float] | None = None,
         seed: int = 0,
     ) -> None:
         lo, hi = gain
@@ -62,6 +67,9 @@ class Photometric:
             raise ValueError(f"augment.color.p_blur must be in [0, 1] and blur_sigma (lo, hi) > 0, got {p_blur}, {blur_sigma}")
         if noise < 0:
             raise ValueError(f"augment.color.noise must be >= 0, got {noise}")
+        if object_gain is not None and not 0 < object_gain[0] <= object_gain[1]:
+            raise ValueError(f"augment.color.object_gain must be null or (lo, hi) with 0 < lo <= hi, got {list(object_gain)}")
+        self.object_gain = None if object_gain is None else (float(object_gain[0]), float(object_gain[1]))
         self.gain, self.channel_gain, self.contrast, self.saturation = (float(lo), float(hi)), channel_gain, contrast, saturation
         self.p_blur, self.blur_sigma, self.noise = p_blur, (float(blur_sigma[0]), float(blur_sigma[1])), noise
         self.generator = torch.Generator().manual_seed(seed)
@@ -95,6 +103,22 @@ class Photometric:
             x = x.clone()
             x[blurred] = kornia.filters.gaussian_blur2d(x[blurred], (5, 5), sig)
         return (x + p.pixel_noise).clamp(0, 1)
+
+    def scale_objects(self, rgb: torch.Tensor, mask: torch.Tensor, eligible: torch.Tensor) -> torch.Tensor:
+        """Scales the object pixels of the ``eligible`` patches by a gain U(object_gain) each.
+
+        Args:
+            rgb: (B, 3, S, S) colour in [0, 1]; mask: (B, 1, S, S) bool object pixels;
+            eligible: (B,) bool (rendered anchors: a photo's object has its own exposure).
+
+        Returns:
+            (B, 3, S, S) clipped to [0, 1]; ``rgb`` itself when ``object_gain`` is None.
+        """
+        if self.object_gain is None:
+            return rgb
+        gain = self._u((len(rgb),), *self.object_gain)
+        gain = torch.where(eligible, gain, torch.ones_like(gain)).view(-1, 1, 1, 1)
+        return torch.where(mask, (rgb * gain).clamp_(0, 1), rgb)
 
     def __call__(self, rgb: torch.Tensor) -> torch.Tensor:
         """Draws parameters for ``rgb`` (B, 3, H, W), keeps them in ``last_params``, applies them."""

@@ -131,6 +131,8 @@ class TripletBatches(IterableDataset):
             rgb_a, depth_a, mask_a, _ = rotate_patches(rgb_a, depth_a, mask_a, roll)
         else:
             rgb_a = rgb_a.float().div_(255)
+        if self.color is not None:  # before the fill: the object alone (off unless augment.color.object_gain)
+            rgb_a = self.color.scale_objects(rgb_a, mask_a, ~tr.real[a])
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         if self.clutter is not None:

@@ -54,6 +54,7 @@ augment:
     p_blur: 0.3
     blur_sigma: [0.3, 1.2]
     noise: 0.03
+    object_gain: null    # (lo, hi): the rendered object alone scaled before the fill (its scan texture vs the photo's exposure)
     seed: ${seed}
   occlusion:
     p: 0.5               # occluders over half the rendered anchors: LM-O acc_20 0.367 -> 0.478 (docs/real-photos.md)
