@@ -12,6 +12,7 @@ import torch
 from bench import (
     batch_generation,
     detection_real,
+    lmo_batch,
     lmo_recipe,
     memory,
     patches,
@@ -95,6 +96,12 @@ def main() -> None:
                  "Where the fractal batch's time goes (stages timed in turn, apart from the batch; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]
+    lb_rows, lb = lmo_batch.preset_batches()
+    results["lmo_batch"] = {"stages": lb_rows, **lb}
+    sections += ["### The LM-O colour preset's batch",
+                 "No target of its own: the preset's 100-triplet batch with every augmentation on (fractal fill, real "
+                 "clutter, occluders, colour jitter, roll) against a bare step of its wide network, random stand-in sets "
+                 "of the real sizes (`bench/lmo_batch.py`).", lmo_batch.report(lb_rows, lb)]
     # --- training step (issue 5) ------------------------------------------------------------
     tr = training.main()
     results["training"] = tr

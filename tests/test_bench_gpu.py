@@ -1,5 +1,5 @@
-"""The GPU check's code runs here on the CPU (a dry run: the same functions, no figures kept), and
-its report and the LM-O recipe's section render what was measured."""
+"""The GPU check's code runs here on the CPU (a dry run: the same functions, no figures kept), the
+LM-O batch bench builds and times its stages, and the reports render what was measured."""
 from __future__ import annotations
 
 import torch
@@ -30,3 +30,18 @@ def test_lmo_recipe_section_gives_the_verdict_against_30_minutes():
     text = lmo_recipe.report(r)
     assert "**NOT met**" in text and "48.3 min" in text and "| 0.900 | 0.500 | 0.450 |" in text
     assert "**met**" in lmo_recipe.report({**r, "wall_s": 1700.0})
+
+
+def test_lmo_batch_bench_times_the_presets_stages():
+    """bench.lmo_batch builds the LM-O colour preset's augmentations from its config (100
+    triplets, occluders and clutter on) and reports each stage and the batch / step share."""
+    from bench import lmo_batch
+
+    rows, whole = lmo_batch.preset_batches(repeats=1)
+    assert whole["triplets"] == 100 and whole["batch_ms"] > 0 and whole["step_ms"] > 0
+    assert whole["ratio"] == whole["batch_ms"] / whole["step_ms"]
+    names = [r["stage"] for r in rows]
+    assert any("occluders" in n for n in names) and any("real clutter" in n for n in names)
+    assert "FractalNoise" in " ".join(names) and all(r["ms"] > 0 for r in rows)
+    text = lmo_batch.report(rows, whole)
+    assert f"{100 * whole['ratio']:.1f}%" in text and text.count("\n| ") == len(rows) + 1
