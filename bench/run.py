@@ -37,7 +37,22 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    return f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    try:  # AMX (bf16 matrix units) speeds the network's step more than batch generation
+        amx = " with AMX" if "amx_bf16" in Path("/proc/cpuinfo").read_text() else ""
+    except OSError:
+        amx = ""
+    return f"{cpu}{amx}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+
+
+def other_machines() -> list[dict]:
+    """Earlier ``make bench`` results of other kinds of CPU kept in bench/results/benchmarks-*.json."""
+    out = []
+    for path in sorted((ROOT / "bench" / "results").glob("benchmarks-*.json")):
+        try:
+            out.append({"file": path.name, **json.loads(path.read_text())})
+        except (OSError, json.JSONDecodeError):
+            continue
+    return out
 
 
 def _verdict(ok: bool) -> str:
@@ -86,7 +101,12 @@ def main() -> None:
     sections += ["## Online batch generation vs a training step",
                  f"Target: fractal batch generation for 300 triplets <= 15% of a step. Measured {100 * frac:.1f}% "
                  f"for `[rgb, depth]` (median of 3 runs: {', '.join(f'{100 * r:.1f}%' for r in reps)}): "
-                 f"{_verdict(frac <= 0.15)}. Each figure is the median of 20 calls alternating with training steps, "
+                 f"{_verdict(frac <= 0.15)}"
+                 + "".join(f"; on {o['machine'].split(',')[0]} (`bench/results/{o['file']}`, an earlier run) "
+                           f"{100 * statistics.median(o['batch_generation_fractal_ratio_runs']):.1f}%"
+                           for o in other_machines() if o.get("batch_generation_fractal_ratio_runs")
+                           and o.get("machine", "").split(",")[0] != results["machine"].split(",")[0])
+                 + ". Each figure is the median of 20 calls alternating with training steps, "
                  "so both see the same machine (this VM drifts by 20-30%). What bounds it now: "
                  + " and ".join(f"{r['stage'].split(' (')[0].split(',')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
                  "The roll runs as OpenCV warps on uint8 colour (two threads were no faster inside a batch); the octaves are one "
@@ -142,7 +162,11 @@ def main() -> None:
     dr = detection_real.main()
     results["detection_real"] = dr
     sections += ["### One detection on real LM-O frames",
-                 f"Target: <= {detection_real.TARGET_MS} ms median per detection (issue 17).", detection_real.report(dr)]
+                 f"Target: <= {detection_real.TARGET_MS} ms median per detection (issue 17: 100x OpenCV LINE-2D's ~650 ms "
+                 "per query over the same templates). Issue 17's 23.9 ms median was measured before box crops existed: "
+                 "the colour-only Predictor then tried five template extents for the distance and 2-4 cut-and-match "
+                 "rounds per detection (the `centre` path, still used by centre-crop runs); a box-crop run takes one cut "
+                 "and one match, and the answer's alternatives are converted in one batch.", detection_real.report(dr)]
     # --- time to accuracy -------------------------------------------------------------------
     ta = time_to_accuracy.main()
     results["time_to_accuracy"] = ta
