@@ -121,7 +121,8 @@ class TripletBatches(IterableDataset):
         # uint8 (the roll moves a quarter of the bytes), (B, 3, S, S) stored channels-last.
         rgb_a = torch.index_select(self._rgb_hwc, 0, a).permute(0, 3, 1, 2)
         depth_a, mask_a = torch.index_select(tr.depth, 0, a).float(), torch.index_select(tr.mask, 0, a)
-        filled = ~tr.real[a]  # anchors whose surroundings are drawn, not a photo's
+        rendered = ~tr.real[a]
+        filled = rendered  # anchors whose surroundings are drawn, not a photo's
         if self.p_real_swap > 0:
             swap = tr.real[a] if self.p_real_swap >= 1 else tr.real[a] & (torch.rand(len(a), generator=g) < self.p_real_swap)
             rows = swap.nonzero().squeeze(1)
@@ -132,7 +133,7 @@ class TripletBatches(IterableDataset):
         else:
             rgb_a = rgb_a.float().div_(255)
         if self.color is not None:  # before the fill: the object alone (off unless augment.color.object_gain)
-            rgb_a = self.color.scale_objects(rgb_a, mask_a, ~tr.real[a])
+            rgb_a = self.color.scale_objects(rgb_a, mask_a, rendered)
         if self.background is not None:
             rgb_a, depth_a = self.background.fill_batch(rgb_a, depth_a, mask_a)
         if self.clutter is not None:
