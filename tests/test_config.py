@@ -71,6 +71,8 @@ def test_in_channels_follow_patch_channels():
         ("loss.margin_scale=0", "loss.margin_scale"),
         ("patch.rgb_norm=imagenet", "patch.rgb_norm"),
         ("augment.inplane_deg=-5", "augment.inplane_deg"),
+        ("ema_decay=1.0", "ema_decay"),
+        ("ema_decay=0", "ema_decay"),
     ],
 )
 def test_bad_values_name_their_key(override, key):

@@ -27,6 +27,47 @@ def test_tiny_real_training_writes_metrics(tmp_path):
     assert list((out / "tensorboard").rglob("events.out.tfevents*"))
 
 
+def test_ema_checkpoints_hold_the_average_and_the_raw_weights(tmp_path):
+    import torch
+
+    import numpy as np
+
+    from tripose.data.datamodule import EvalBatches
+    from tripose.retrieval.embed import embed
+    from tripose.run.builders import build_datamodule, build_trainer
+    from tripose.run.folders import cpu_bf16, find_checkpoint, load_network
+
+    out = tmp_path / "run"
+    cfg = compose(TINY + ["trainer.max_epochs=2", "ema_decay=0.5", f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=out)
+    assert [c.__class__.__name__ for c in build_trainer(cfg).callbacks].count("WeightEMA") == 1
+    assert not any(c.__class__.__name__ == "WeightEMA" for c in build_trainer(compose(TINY)).callbacks)
+    run(cfg)
+    state = torch.load(out / "checkpoints" / "last.ckpt", weights_only=True, map_location="cpu")
+    avg, raw = state["state_dict"], state["current_model_state"]
+    assert state["averaging_state"]["n_averaged"].item() == 6  # one update per step, 2 epochs x 3
+    assert set(avg) == set(raw)
+    # The average trails the raw weights after 6 Adam steps: every weight tensor differs.
+    weights = [k for k in avg if k.startswith("net.") and avg[k].is_floating_point() and "running" not in k]
+    assert weights and all(not torch.equal(avg[k], raw[k]) for k in weights)
+    # What evaluation loads (tripose.evaluate, the Predictor) is the average.
+    net = load_network(cfg, out / "checkpoints" / "last.ckpt")
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, avg[f"net.{k}"])
+    # The training's own test ran the best checkpoint's average too: its saved descriptors are the
+    # average's, not the raw weights'.
+    dm = build_datamodule(cfg)
+    dm.setup("test")
+    best = find_checkpoint(out, "best")
+    saved = torch.from_numpy(np.load(out / "test_descriptors.npz")["f"])
+    batches = [b["x"] for b in EvalBatches(dm.sets["test"], dm.fmt, dm.eval_batch_size)]
+    bf16 = cpu_bf16(cfg)  # as the training tested
+    assert torch.allclose(embed(load_network(cfg, best), iter(batches), bf16), saved, atol=1e-5)
+    raw_net = load_network(cfg, best)
+    raw_net.load_state_dict({k[4:]: v for k, v in torch.load(best, weights_only=True)["current_model_state"].items()
+                             if k.startswith("net.")})
+    assert not torch.allclose(embed(raw_net, iter(batches), bf16), saved, atol=1e-3)
+
+
 @pytest.mark.slow
 def test_short_training_learns_three_objects(tmp_path):
     # A few minutes on 2 cores: 3 toy objects, coarse grids, must recognise them.

@@ -28,6 +28,10 @@ render_workers: 1
 resume: null
 # Start from a checkpoint's full training state in a new run folder (resume= is the usual choice).
 ckpt_path: null
+# Exponential moving average of the weights, updated after every step (Lightning's
+# EMAWeightAveraging): validation, the checkpoints and the test use the average. null = off;
+# 0.999 averages over about the last 1,000 steps (10 epochs of 100 steps).
+ema_decay: null
 # Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
 test_best: true
 # Template matching at evaluation (tripose.retrieval): the paper's 1-NN by default. `refine`

@@ -5,13 +5,16 @@ classes, logged as scalars); these callbacks draw what is better seen than read:
 histogram every ``every_n_epochs``, the 3-D descriptors as a scatter coloured by object (the
 paper's figure), longer descriptors in TensorBoard's embedding projector and test queries above
 their matched templates at test time (:class:`RetrievalFigures`), and the training triplets as
-the network gets them (:class:`TrainingTriplets`).
+the network gets them (:class:`TrainingTriplets`). :class:`WeightEMA` keeps the moving average
+of the weights that validation, the checkpoints and the test use (``ema_decay``).
 """
 from __future__ import annotations
 
 import lightning as L
 import torch
+from lightning.pytorch.callbacks import EMAWeightAveraging
 from lightning.pytorch.loggers import TensorBoardLogger
+from lightning.pytorch.trainer.states import TrainerFn
 
 from tripose.analysis.patch_grids import pair_grid, triplet_grid
 from tripose.analysis.plots import angle_error_histogram, descriptor_scatter
@@ -130,3 +133,16 @@ class TrainingTriplets(L.Callback):
             cube = float(getattr(getattr(ds, "fmt", None), "cube", 0.4))
             grid = triplet_grid(raw, n, cube)
             writer.add_image("train/triplets", grid, trainer.global_step, dataformats="HWC")
+
+
+class WeightEMA(EMAWeightAveraging):
+    """Lightning's exponential moving average of the weights (updated after every step; validation
+    swaps it in, checkpoints hold it as ``state_dict`` and the raw weights as
+    ``current_model_state``), with one change: loading a checkpoint outside ``fit`` keeps its
+    ``state_dict``. Lightning's callback would put the raw weights back whenever it has an average
+    (as after ``fit``), so ``trainer.test(ckpt_path="best")`` would test the raw weights, not the
+    average that was validated and chosen."""
+
+    def on_load_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict) -> None:
+        if trainer.state.fn == TrainerFn.FITTING:  # resume: the average and the raw weights, as saved
+            super().on_load_checkpoint(trainer, pl_module, checkpoint)

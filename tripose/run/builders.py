@@ -16,6 +16,7 @@ from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
 from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
 from tripose.data.triplets import SamplingSpec
+from tripose.lit.callbacks import WeightEMA
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
 from tripose.retrieval.match import RetrievalSettings
@@ -107,6 +108,11 @@ def retrieval_settings(cfg: DictConfig) -> RetrievalSettings:
 def build_trainer(cfg: DictConfig) -> L.Trainer:
     """The Lightning trainer of ``cfg.trainer`` with ``cfg.callbacks`` and ``cfg.logger``."""
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    decay = cfg.get("ema_decay")
+    if decay is not None:
+        # Validation, the checkpoints (state_dict) and so the test all see the averaged weights;
+        # the raw ones travel in the checkpoint too, for resume=.
+        callbacks.append(WeightEMA(decay=float(decay)))
     # The datamodule shards the evaluation queries per rank itself (and every rank needs all the
     # templates), so Lightning must not put DistributedSamplers in front of its loaders.
     return instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger), use_distributed_sampler=False)
