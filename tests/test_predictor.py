@@ -128,6 +128,22 @@ def test_a_box_past_the_border_is_clipped_to_the_image(runs):
     assert Predictor._clip_box([-5, 470, 20, 30], 640, 480) == [0.0, 470.0, 15.0, 10.0]
 
 
+def test_an_ensemble_predictor_runs_every_network(runs):
+    from tripose.run.folders import RunDirError
+
+    rgbd, rgb, cache = runs
+    one = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    # The run twice over: descriptors twice as long, every distance doubled, the same answers.
+    two = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"], ensemble=[rgbd])
+    view, bbox, _, _, _ = _scene(one, 3)
+    a, b = (p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth) for p in (one, two))
+    assert a.obj == b.obj and b.distance == pytest.approx(2 * a.distance, rel=1e-4)
+    np.testing.assert_allclose(a.R, b.R, atol=1e-6)
+    np.testing.assert_allclose(a.t, b.t, atol=1e-6)
+    with pytest.raises(RunDirError, match=r"ensemble member .*patch\.channels"):
+        Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"], ensemble=[rgb])
+
+
 def test_bad_inputs_name_the_problem(runs):
     rgbd, rgb, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])

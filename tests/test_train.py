@@ -2,9 +2,15 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+import torch
 
 from tests.conftest import check_figures, compose
+from tripose.data.datamodule import EvalBatches
+from tripose.retrieval.embed import embed
+from tripose.run.builders import build_datamodule, build_trainer
+from tripose.run.folders import cpu_bf16, find_checkpoint, load_network
 from tripose.train import run
 
 TINY = [
@@ -28,15 +34,6 @@ def test_tiny_real_training_writes_metrics(tmp_path):
 
 
 def test_ema_checkpoints_hold_the_average_and_the_raw_weights(tmp_path):
-    import torch
-
-    import numpy as np
-
-    from tripose.data.datamodule import EvalBatches
-    from tripose.retrieval.embed import embed
-    from tripose.run.builders import build_datamodule, build_trainer
-    from tripose.run.folders import cpu_bf16, find_checkpoint, load_network
-
     out = tmp_path / "run"
     cfg = compose(TINY + ["trainer.max_epochs=2", "ema_decay=0.5", f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=out)
     assert [c.__class__.__name__ for c in build_trainer(cfg).callbacks].count("WeightEMA") == 1

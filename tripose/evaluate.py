@@ -1,11 +1,12 @@
 """Evaluation entry point: a trained run on any data.
 
-``python -m tripose.evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop] [overrides...]``
+``python -m tripose.evaluate run_dir=<run> [ckpt=best|last|<file>] [ensemble=<run>,...] [out=<dir>] [export=bop] [overrides...]``
 
 The run's config is composed again with the overrides on top (``data=linemod data.root=...``,
 ``data.real_train_fraction=0`` to test on every real crop of a new root, ``retrieval.k=5
 retrieval.refine=true``), its templates and test set prepared (cached), the checkpoint's weights
-loaded (``weights_only``), and into ``out`` (default ``<run>/eval/<data.name>``) go:
+loaded (``weights_only``; with ``ensemble=`` other runs' best checkpoints too, their descriptors
+concatenated to the run's: :class:`tripose.models.ensemble.DescriptorEnsemble`), and into ``out`` (default ``<run>/eval/<data.name>``) go:
 ``metrics.json`` (DESIGN.md's format), ``per_object.csv``, ``confusion.csv`` / ``confusion.png``
 and ``angle_error_histogram.png``; with ``export=bop`` (a BOP source) also
 ``tripose_<dataset>-<split>.csv``, the BOP19 results of full 6D poses estimated from each test
@@ -16,6 +17,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig
@@ -29,22 +31,23 @@ from tripose.retrieval.embed import embed, embed_rolled
 from tripose.run.bop_export import export_bop
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
-from tripose.run.folders import cpu_bf16, load_network, open_run, parse_run_args, run_cli
+from tripose.run.folders import cpu_bf16, load_ensemble, open_run, parse_members, parse_run_args, run_cli
 from tripose.run.outputs import format_table, per_object_csv
 from tripose.run.runtime import keep_freed_memory, resolve_device
 
 log = logging.getLogger(__name__)
 
 #: Keys of this command (everything else is a config override).
-OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections", "device")
-USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [out=<dir>] [export=bop [detections=<file>]]
-                        [overrides...]
+OWN_KEYS = ("run_dir", "ckpt", "out", "export", "detections", "device", "ensemble")
+USAGE = """usage: tripose-evaluate run_dir=<run> [ckpt=best|last|<file>] [ensemble=<run>[,<run>...]] [out=<dir>]
+                        [export=bop [detections=<file>]] [overrides...]
        (or python -m tripose.evaluate ...)
 
 A trained run's metrics on its test set or on other data; with export=bop (a BOP source) also the
 BOP19 results CSV of 6D poses from each test instance's GT box (or from the boxes of a BOP
 default-detection JSON, detections=<file>), scored with BOP's MSSD, MSPD, ADD(-S).
-Keys: run_dir (required), ckpt (default best), out (default <run>/eval/<data.name>), export, detections,
+Keys: run_dir (required), ckpt (default best), ensemble (other runs, e.g. other seeds, whose best
+checkpoints' descriptors join the run's), out (default <run>/eval/<data.name>), export, detections,
 device (auto: a GPU if torch sees one | cpu | cuda);
 anything else is a config override of the run's config (data=..., retrieval.k=5, ...).
 Example: tripose-evaluate run_dir=outputs/lmo_colour/runs/<time> export=bop
@@ -57,10 +60,11 @@ def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
 
 
 def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = None,
-             detections: str | None = None, device: str = "auto") -> dict[str, float]:
+             detections: str | None = None, device: str = "auto", members: Sequence[Path] = ()) -> dict[str, float]:
     """Embeds templates and test samples with the checkpoint's network, matches, writes the outputs.
 
-    With ``export="bop"`` (a BOP source), also the BOP19 results CSV of full 6D poses.
+    With ``export="bop"`` (a BOP source), also the BOP19 results CSV of full 6D poses; with
+    ``members`` (other runs), their best checkpoints join the network as an ensemble.
     """
     if export not in (None, "bop"):
         raise ValueError(f"export must be 'bop' or absent, got {export!r}")
@@ -72,7 +76,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
     dm.setup("test")
-    net = load_network(cfg, ckpt).to(dev)
+    net = load_ensemble(cfg, ckpt, members).to(dev)
     bf16 = cpu_bf16(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
     f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
@@ -83,7 +87,8 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     metrics, res, index = dict(ev.metrics), ev.matches, ev.index
     if export == "bop":
         metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir, detections))
-    metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db))})
+    metrics.update({"time/evaluate_s": time.perf_counter() - t0, "eval/templates": float(len(db)),
+                    "eval/networks": float(1 + len(members))})
     write_json_atomic(out_dir / "metrics.json", metrics)
     write_text_atomic(out_dir / "per_object.csv", per_object_csv(metrics, dm.names))
     m, fig = confusion_matrix(res.obj, test.obj, dm.names)
@@ -97,14 +102,16 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
         keys = ("n", "ar_mssd", "ar_mspd", "ar_mssd_mspd", "add_s_0.1d")
         log.info("BOP errors over {:.0f} targets: AR_MSSD {:.3f}, AR_MSPD {:.3f}, mean {:.3f} (no VSD: colour only), "
               "ADD(-S) < 0.1d {:.3f}".format(*(metrics[f"test/bop/{k}"] for k in keys)))
-    log.info(f"evaluated {ckpt} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
+    joined = f" with {len(members)} more network(s) ({', '.join(map(str, members))})" if members else ""
+    log.info(f"evaluated {ckpt}{joined} on {len(test)} queries against {len(db)} templates; outputs in {out_dir}")
     return metrics
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     ckpt, cfg, out_dir = open_run(own, overrides, "eval")
-    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"), own.get("device", "auto"))
+    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"), own.get("device", "auto"),
+                    parse_members(own.get("ensemble")))
 
 
 def cli(prog: str = "tripose-evaluate") -> None:

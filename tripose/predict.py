@@ -1,7 +1,7 @@
 """Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
 
 ``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
-bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]``
+bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5] [ensemble=<run>,...]``
 
 ``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``camera`` is a BOP
 ``camera.json`` (fx, fy, cx, cy, depth_scale); a depth PNG's values times ``depth_scale`` are
@@ -20,10 +20,10 @@ import numpy as np
 import yaml
 
 KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
-        "detections", "image_id", "scene_id")
+        "detections", "image_id", "scene_id", "ensemble")
 USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
                       bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]
-                      [device=auto|cpu|cuda]
+                      [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]]
        tripose-predict ... detections=<BOP detections.json> image_id=<n> [scene_id=<n>]   (instead of bbox)
        (or python -m tripose.predict ...)
 
@@ -32,7 +32,8 @@ bbox and center may be lists of them (bbox=[[...],[...]]): a frame's detections 
 A box running past the image border is clipped to it. camera is a BOP camera.json.
 detections takes the boxes of one image (image_id, and scene_id where image ids repeat across
 scenes) from a BOP default-detection file; each answer then carries the detector's score and
-category_id.
+category_id. ensemble joins other runs (e.g. other seeds of the same recipe): their best
+checkpoints' descriptors are matched beside the run's.
 Example: tripose-predict run_dir=outputs/lmo_colour/runs/<time> image=000003.png \\
            camera=lmo/camera.json bbox=[287,149,48,59]"""
 
@@ -51,7 +52,8 @@ def parse(argv: list[str]) -> dict:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
-        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device", "detections") else v
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device", "detections",
+                                                 "ensemble") else v
     for req in ("run_dir", "image"):
         if req not in out:
             raise SystemExit(f"tripose.predict: {req}=... is required")
@@ -130,12 +132,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
             raise SystemExit(f"tripose.predict: depth image {args['depth']} must have one channel, got {depth.shape}")
         depth = depth.astype(np.float32) * scale
     from tripose.predictor import Predictor
-    from tripose.run.folders import RunDirError
+    from tripose.run.folders import RunDirError, parse_members
 
     try:
         with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
             p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args.get("k", 5)),
-                                   device=str(args.get("device", "auto")))
+                                   device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")))
             out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None

@@ -130,21 +130,25 @@ class Predictor:
 
     @classmethod
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
-                 refine: bool = False, device: str = "auto") -> "Predictor":
-        """Loads a run (config, checkpoint weights) and prepares its templates (cached renders)."""
+                 refine: bool = False, device: str = "auto", ensemble: Sequence[str | Path] = ()) -> "Predictor":
+        """Loads a run (config, checkpoint weights) and prepares its templates (cached renders).
+
+        ``ensemble``: other trained runs (e.g. other seeds) whose best checkpoints' descriptors join
+        the run's (:func:`tripose.run.folders.load_ensemble`); each query then runs every network.
+        """
         from tripose.run.builders import build_datamodule
         from tripose.run.folders import (
             compose_run,
             cpu_bf16,
             find_checkpoint,
-            load_network,
+            load_ensemble,
         )
 
         ckpt_path = find_checkpoint(run_dir, ckpt)
         cfg = compose_run(run_dir, list(overrides))
         dm = build_datamodule(cfg)
         dm.setup("predict")
-        return cls(load_network(cfg, ckpt_path), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
+        return cls(load_ensemble(cfg, ckpt_path, ensemble), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(cfg.retrieval.get("vote", False)), device=device)
 

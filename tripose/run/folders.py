@@ -262,3 +262,41 @@ def load_network(cfg: DictConfig, ckpt: str | Path) -> nn.Module:
             raise RunDirError(f"{ckpt} does not fit the config: {k} is {got}, the model needs {need} ({hint})")
     net.load_state_dict({k: net_w[k] for k in want})
     return net.eval()
+
+
+#: What makes a network's input: members of an ensemble must agree on all of it.
+INPUT_KEYS = ("patch.size", "patch.cube", "patch.render_scale", "patch.channels", "patch.rgb_norm",
+              "patch.box_scale", "data.crop")
+
+
+def parse_members(value: str | None) -> list[Path]:
+    """``ensemble=<run>[,<run>...]`` (brackets optional) -> the member run directories."""
+    if not value:
+        return []
+    return [Path(v.strip()) for v in value.strip().strip("[]").split(",") if v.strip()]
+
+
+def load_ensemble(cfg: DictConfig, ckpt: str | Path, members: Sequence[str | Path] = ()) -> nn.Module:
+    """The run's network (:func:`load_network`), or with ``members`` (other trained runs, each from
+    its best checkpoint) a :class:`~tripose.models.ensemble.DescriptorEnsemble` of them all, the
+    run's own network first.
+
+    Raises:
+        RunDirError: a member is not a run, or cuts its patches otherwise than ``cfg`` (one of
+            :data:`INPUT_KEYS` differs; the message names the member and the key).
+    """
+    from tripose.models.ensemble import DescriptorEnsemble
+
+    net = load_network(cfg, ckpt)
+    if not members:
+        return net
+    nets = [net]
+    for run in members:
+        other = compose_run(run)
+        for key in INPUT_KEYS:
+            mine, theirs = OmegaConf.select(cfg, key), OmegaConf.select(other, key)
+            if mine != theirs:
+                raise RunDirError(f"ensemble member {run} sees other patches than the run: {key} is {theirs} "
+                                  f"there, {mine} here")
+        nets.append(load_network(other, find_checkpoint(run, "best")))
+    return DescriptorEnsemble(nets).eval()
