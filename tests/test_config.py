@@ -73,6 +73,7 @@ def test_in_channels_follow_patch_channels():
         ("augment.inplane_deg=-5", "augment.inplane_deg"),
         ("ema_decay=1.0", "ema_decay"),
         ("ema_decay=0", "ema_decay"),
+        ("members=0", "members"),
     ],
 )
 def test_bad_values_name_their_key(override, key):

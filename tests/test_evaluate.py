@@ -66,8 +66,9 @@ def test_evaluate_with_refinement_and_default_output_folder(trained):
     assert m["test/mean_angle_err"] != pytest.approx(nn["test/mean_angle_err"], abs=1e-6)
 
 
-def test_an_ensemble_of_two_seeds_matches_their_concatenated_descriptors(trained, tmp_path):
+def test_members_train_seeds_and_test_as_one_ensemble(trained, tmp_path):
     import torch
+    import yaml
 
     from tripose.data.datamodule import EvalBatches
     from tripose.metrics.evaluation import evaluate_descriptors
@@ -75,29 +76,37 @@ def test_an_ensemble_of_two_seeds_matches_their_concatenated_descriptors(trained
     from tripose.run.builders import build_datamodule, retrieval_settings
     from tripose.run.folders import cpu_bf16, find_checkpoint, load_network
 
-    run, cache = trained
-    other = train_cli(tmp_path / "seed1", cache, [*TINY_TOY, "seed=1"])
-    out = tmp_path / "eval"
-    m = evaluate_main([f"run_dir={run}", f"ensemble={other}", f"out={out}", f"paths.cache_dir={cache}", "device=cpu"])
-    assert m["eval/networks"] == 2
-    # The same figures by hand: each run's own network on the same sets, descriptors side by side.
+    _, cache = trained
+    run = train_cli(tmp_path / "run", cache, [*TINY_TOY, "members=2"])
+    member = run / "members" / "seed_1"
+    assert yaml.safe_load((member / ".hydra" / "overrides.yaml").read_text())[-2:] == ["seed=1", "members=1"]
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["eval/networks"] == 2 and "single/test/classification" in m and m["time/members_s"] > 0
+    # The member is a run of its own: evaluated alone, its own test figures.
+    alone = evaluate_main([f"run_dir={member}", f"out={tmp_path / 'alone'}", f"paths.cache_dir={cache}"])
+    own = json.loads((member / "metrics.json").read_text())
+    assert alone["test/acc_20"] == pytest.approx(own["test/acc_20"], abs=1e-9) and alone["eval/networks"] == 1
+    # The run's test figures by hand: each network on the same sets, descriptors side by side.
     cfg = compose_run(run, [f"paths.cache_dir={cache}"])
     dm = build_datamodule(cfg)
     dm.setup("test")
     db, test = dm.sets["db"], dm.sets["test"]
-    nets = [load_network(compose_run(r, [f"paths.cache_dir={cache}"]), find_checkpoint(r)) for r in (run, other)]
+    nets = [load_network(compose_run(r, [f"paths.cache_dir={cache}"]), find_checkpoint(r)) for r in (run, member)]
     f_db, f_q = (torch.cat([embed(n, (b["x"] for b in EvalBatches(s, dm.fmt, 64)), cpu_bf16(cfg)) for n in nets], 1)
                  for s in (db, test))
     assert f_q.shape == (12, 2 * cfg.model.descriptor_dim)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, retrieval_settings(cfg), dm.names, "test")
+    # tripose.evaluate brings the run's members itself, and gives the training's figures.
+    again = evaluate_main([f"run_dir={run}", f"out={tmp_path / 'eval'}", f"paths.cache_dir={cache}"])
+    assert again["eval/networks"] == 2
     for k in ("test/classification", "test/acc_20", "test/mean_angle_err"):
-        assert m[k] == pytest.approx(ev.metrics[k], abs=1e-6), k
-    # A member that cuts other patches is refused, naming it and the key; nothing is written.
+        assert m[k] == pytest.approx(ev.metrics[k], abs=1e-6) and again[k] == pytest.approx(m[k], abs=1e-6), k
+    # ensemble= adds other runs; one that cuts other patches is refused, naming it and the key.
     with pytest.raises(RunDirError, match=r"ensemble member .*patch\.rgb_norm is fixed there, patch here"):
-        evaluate_main([f"run_dir={run}", f"ensemble={other}", f"paths.cache_dir={cache}", "patch.rgb_norm=patch",
+        evaluate_main([f"run_dir={trained[0]}", f"ensemble={member}", f"paths.cache_dir={cache}", "patch.rgb_norm=patch",
                        f"out={tmp_path / 'x'}"])
     with pytest.raises(RunDirError, match="does not exist"):
-        evaluate_main([f"run_dir={run}", f"ensemble={tmp_path / 'nope'}", f"out={tmp_path / 'x'}"])
+        evaluate_main([f"run_dir={trained[0]}", f"ensemble={tmp_path / 'nope'}", f"out={tmp_path / 'x'}"])
     assert not (tmp_path / "x" / "metrics.json").exists()
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,8 @@ from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
-from tripose.run.folders import cpu_bf16, load_network, open_run, parse_run_args, run_cli
+from tripose.run.folders import cpu_bf16, load_ensemble, open_run, parse_run_args, run_cli
+from tripose.run.members import run_members
 
 log = logging.getLogger(__name__)
 
@@ -49,15 +51,16 @@ def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     return parse_run_args(argv, OWN_KEYS, "tripose.diagnose", USAGE)
 
 
-def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
-    """Measures the ladder and writes ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png``."""
+def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path] = ()) -> dict:
+    """Measures the ladder and writes ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png``;
+    ``members``: the run's other networks (``members=K``), matched with it as an ensemble."""
     validate(cfg)
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
     if not isinstance(dm.objects, RealFrames):
         raise ValueError(f"the ladder needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
     dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
-    net = load_network(cfg, ckpt)
+    net = load_ensemble(cfg, ckpt, members)
     db, test = dm.sets["db"], dm.sets["test"]
     meshes = dm.objects.meshes()
     patch = dm.patch
@@ -99,7 +102,7 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     ckpt, cfg, out_dir = open_run(own, overrides, "diagnose")
-    return diagnose(cfg, ckpt, out_dir)
+    return diagnose(cfg, ckpt, out_dir, run_members(own["run_dir"]))
 
 
 def cli(prog: str = "tripose-diagnose") -> None:

@@ -5,8 +5,9 @@
 The run's config is composed again with the overrides on top (``data=linemod data.root=...``,
 ``data.real_train_fraction=0`` to test on every real crop of a new root, ``retrieval.k=5
 retrieval.refine=true``), its templates and test set prepared (cached), the checkpoint's weights
-loaded (``weights_only``; with ``ensemble=`` other runs' best checkpoints too, their descriptors
-concatenated to the run's: :class:`tripose.models.ensemble.DescriptorEnsemble`), and into ``out`` (default ``<run>/eval/<data.name>``) go:
+loaded (``weights_only``; a run trained with ``members=K`` brings its members' best checkpoints,
+and ``ensemble=`` other runs' too, their descriptors concatenated to the run's:
+:class:`tripose.models.ensemble.DescriptorEnsemble`), and into ``out`` (default ``<run>/eval/<data.name>``) go:
 ``metrics.json`` (DESIGN.md's format), ``per_object.csv``, ``confusion.csv`` / ``confusion.png``
 and ``angle_error_histogram.png``; with ``export=bop`` (a BOP source) also
 ``tripose_<dataset>-<split>.csv``, the BOP19 results of full 6D poses estimated from each test
@@ -32,6 +33,7 @@ from tripose.run.bop_export import export_bop
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
 from tripose.run.folders import cpu_bf16, load_ensemble, open_run, parse_members, parse_run_args, run_cli
+from tripose.run.members import run_members
 from tripose.run.outputs import format_table, per_object_csv
 from tripose.run.runtime import keep_freed_memory, resolve_device
 
@@ -110,8 +112,8 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
 def main(argv: list[str] | None = None) -> dict[str, float]:
     own, overrides = parse_args(sys.argv[1:] if argv is None else argv)
     ckpt, cfg, out_dir = open_run(own, overrides, "eval")
-    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"), own.get("device", "auto"),
-                    parse_members(own.get("ensemble")))
+    members = [*run_members(own["run_dir"]), *parse_members(own.get("ensemble"))]
+    return evaluate(cfg, ckpt, out_dir, own.get("export"), own.get("detections"), own.get("device", "auto"), members)
 
 
 def cli(prog: str = "tripose-evaluate") -> None:

@@ -133,8 +133,9 @@ class Predictor:
                  refine: bool = False, device: str = "auto", ensemble: Sequence[str | Path] = ()) -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders).
 
-        ``ensemble``: other trained runs (e.g. other seeds) whose best checkpoints' descriptors join
-        the run's (:func:`tripose.run.folders.load_ensemble`); each query then runs every network.
+        A run trained with ``members=K`` brings its members; ``ensemble``: other trained runs (e.g.
+        other seeds) whose best checkpoints' descriptors join too
+        (:func:`tripose.run.folders.load_ensemble`); each query then runs every network.
         """
         from tripose.run.builders import build_datamodule
         from tripose.run.folders import (
@@ -143,12 +144,14 @@ class Predictor:
             find_checkpoint,
             load_ensemble,
         )
+        from tripose.run.members import run_members
 
         ckpt_path = find_checkpoint(run_dir, ckpt)
         cfg = compose_run(run_dir, list(overrides))
         dm = build_datamodule(cfg)
         dm.setup("predict")
-        return cls(load_ensemble(cfg, ckpt_path, ensemble), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
+        members = [*run_members(run_dir), *ensemble]
+        return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(cfg.retrieval.get("vote", False)), device=device)
 

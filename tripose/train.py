@@ -13,7 +13,8 @@ from tripose.data.atomic import write_json_atomic
 from tripose.lit.callbacks import log_run_hparams
 from tripose.run.builders import build_datamodule, build_module, build_trainer
 from tripose.run.config import validate
-from tripose.run.folders import RunDirError
+from tripose.run.folders import RunDirError, find_checkpoint
+from tripose.run.members import ensemble_figures, train_members
 from tripose.run.outputs import format_table, write_descriptors
 from tripose.run.resume import resume_config
 from tripose.run.runtime import keep_freed_memory
@@ -60,6 +61,13 @@ def run(cfg: DictConfig) -> dict[str, float]:
     # Tensors only from the checkpoint: hyperparameters are plain values (nn.Modules are ignored).
     trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None, weights_only=True)
     metrics = {k: float(v) for k, v in module.last_metrics.items()}
+    if int(cfg.get("members", 1)) > 1:
+        # The other networks, then the figures of all of them together; this one's stay as single/.
+        t2 = time.perf_counter()
+        members = train_members(cfg, run)
+        tested = Path(best) if cfg.test_best and best else find_checkpoint(out_dir, "last")
+        single = {f"single/{k}": v for k, v in metrics.items()}
+        metrics = {**ensemble_figures(cfg, dm, tested, members), **single, "time/members_s": time.perf_counter() - t2}
     metrics.update({
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
         "train/steps": float(trainer.global_step),

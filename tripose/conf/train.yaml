@@ -28,6 +28,10 @@ render_workers: 1
 resume: null
 # Start from a checkpoint's full training state in a new run folder (resume= is the usual choice).
 ckpt_path: null
+# Networks trained one after another on the same sets, seeds seed .. seed+members-1 (members
+# 1.. in <run>/members/seed_<s>/); the test (and tripose.evaluate, the Predictor) matches with
+# all their descriptors side by side. 1 = one network (tripose/run/members.py).
+members: 1
 # Exponential moving average of the weights, updated after every step (Lightning's
 # EMAWeightAveraging): validation, the checkpoints and the test use the average. null = off;
 # 0.999 averages over about the last 1,000 steps (10 epochs of 100 steps).

@@ -110,6 +110,9 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"views.distance={v.distance} must exceed half of patch.cube={cfg.patch.cube}")
     if cfg.trainer.max_epochs is not None and cfg.trainer.max_epochs < 1:
         raise ConfigError(f"trainer.max_epochs must be >= 1, got {cfg.trainer.max_epochs}")
+    members = cfg.get("members", 1)
+    if isinstance(members, bool) or not isinstance(members, int) or members < 1:
+        raise ConfigError(f"members must be an integer >= 1 (networks trained, one per seed), got {members!r}")
     decay = cfg.get("ema_decay")
     if decay is not None and (isinstance(decay, bool) or not isinstance(decay, (int, float)) or not 0 < decay < 1):
         raise ConfigError(f"ema_decay must be in (0, 1) or null (off), got {decay!r}")
