@@ -6,7 +6,8 @@ query over the same templates). The set-up is the LM-O colour preset's: ``model=
 box crops, 8 objects x 623 templates = 4,984, bf16 autocast as the CPU trainer runs; the network
 is untrained and the templates are random patches (the time does not depend on the weights or on
 what the templates show). Two figures: each detection alone (one ``predict`` call per box) and a
-frame's detections in one call, per detection.
+frame's detections in one call, per detection; both again for two networks side by side (an
+ensemble of two seeds, ``members=2``).
 
 ``python -m bench.detection_real``
 """
@@ -23,6 +24,7 @@ from bench.fake import fake_set
 from tripose.data.bop import BopObjects
 from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet
+from tripose.models.ensemble import DescriptorEnsemble
 from tripose.predictor import Predictor
 from tripose.run.runtime import keep_freed_memory
 
@@ -52,10 +54,24 @@ def main(max_frames: int = 100) -> dict:
     db = fake_set(n_obj * 623, n_obj, size, 0)
     db.centre = torch.tensor([0.0, 0.0, 1.0]).repeat(len(db), 1)
     db.focal = torch.full((len(db),), size * 572.4 / (1.2 * 70))
-    net = ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128))
-    p = Predictor(net, InputFormat(("rgb",), "fixed", 0.25), db, src.names, size, k=5, bf16=True, crop="box",
-                  device="cpu")
+    fmt = InputFormat(("rgb",), "fixed", 0.25)
     images = {key: src.read_frame(*key) for key in frames}  # I/O is not the Predictor's time
+    out = {"frames": len(frames), "templates": len(db)}
+    # One network (the preset), and two seeds' networks side by side (members=2 / ensemble=).
+    for tag, members in (("", 1), ("ensemble2_", 2)):
+        nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
+        net = nets[0] if members == 1 else DescriptorEnsemble(nets)
+        p = Predictor(net, fmt, db, src.names, size, k=5, bf16=True, crop="box", device="cpu")
+        ms, per = _time_detections(p, frames, images)
+        out.update({f"{tag}one_median_ms": float(np.median(ms)), f"{tag}one_p90_ms": float(np.percentile(ms, 90)),
+                    f"{tag}frame_batched_median_ms": float(np.median(per)),
+                    f"{tag}frame_batched_p90_ms": float(np.percentile(per, 90))})
+        out["detections"] = len(ms)
+    return out
+
+
+def _time_detections(p: Predictor, frames: dict, images: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Milliseconds per detection: each box in its own call, and a frame's boxes in one call."""
     one, batched = [], []
     for key, boxes in frames.items():
         rgb, _, K, _ = images[key]
@@ -67,13 +83,7 @@ def main(max_frames: int = 100) -> dict:
         t0 = time.perf_counter()
         p.predict(rgb, K, bbox=boxes)
         batched.append((time.perf_counter() - t0) / len(boxes))
-    ms = 1e3 * np.asarray(one)
-    per = 1e3 * np.asarray(batched)
-    return {
-        "detections": len(ms), "frames": len(frames), "templates": len(db),
-        "one_median_ms": float(np.median(ms)), "one_p90_ms": float(np.percentile(ms, 90)),
-        "frame_batched_median_ms": float(np.median(per)), "frame_batched_p90_ms": float(np.percentile(per, 90)),
-    }
+    return 1e3 * np.asarray(one), 1e3 * np.asarray(batched)
 
 
 def report(r: dict) -> str:
@@ -89,7 +99,12 @@ def report(r: dict) -> str:
         f"| <= {TARGET_MS} ms median | {verdict} |",
         f"| a frame's detections in one call, per detection | {r['frame_batched_median_ms']:.2f} | "
         f"{r['frame_batched_p90_ms']:.2f} | - | - |",
-    ])
+    ] + ([
+        f"| two networks (`members=2`), one detection per call | {r['ensemble2_one_median_ms']:.2f} | "
+        f"{r['ensemble2_one_p90_ms']:.2f} | - | - |",
+        f"| two networks, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
+        f"{r['ensemble2_frame_batched_p90_ms']:.2f} | - | - |",
+    ] if "ensemble2_one_median_ms" in r else []))
 
 
 if __name__ == "__main__":
