@@ -82,6 +82,12 @@ def test_bad_values_name_their_key(override, key):
         validate(cfg)
 
 
+def test_members_are_refused_under_ddp():
+    validate(compose(["members=2"]))
+    with pytest.raises(ConfigError, match="members=2 .* trainer.strategy=ddp"):
+        validate(compose(["members=2", "trainer=ddp"]))
+
+
 def test_unknown_channel_names_key():
     with pytest.raises(Exception, match="patch.channels"):
         compose(["patch.channels=[rgb,thermal]"])

@@ -113,6 +113,10 @@ def validate(cfg: DictConfig) -> None:
     members = cfg.get("members", 1)
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ConfigError(f"members must be an integer >= 1 (networks trained, one per seed), got {members!r}")
+    if members > 1 and "ddp" in str(cfg.trainer.get("strategy", "")):
+        raise ConfigError(f"members={members} trains its networks one after another in one process, not under "
+                          f"trainer.strategy={cfg.trainer.strategy}: train each seed as its own run and join them "
+                          "with tripose-evaluate ensemble=<run>,...")
     decay = cfg.get("ema_decay")
     if decay is not None and (isinstance(decay, bool) or not isinstance(decay, (int, float)) or not 0 < decay < 1):
         raise ConfigError(f"ema_decay must be in (0, 1) or null (off), got {decay!r}")
