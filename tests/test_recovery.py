@@ -123,3 +123,22 @@ def test_resume_keeps_the_runs_config(tmp_path):
     assert out.returncode == 0, out.stderr[-3000:]
     m = json.loads((run / "metrics.json").read_text())
     assert m["train/epochs"] == 2 and m["train/steps"] == 6  # one more epoch of 3 steps
+
+
+@pytest.mark.slow
+def test_resume_of_a_members_run_trains_only_its_unfinished_members(tmp_path):
+    cache = tmp_path / "cache"
+    run = train_cli(tmp_path / "run", cache, ["data.num_objects=2", "members=3", *TINY_REAL])
+    done, killed = run / "members" / "seed_1", run / "members" / "seed_2"
+    before = json.loads((done / "metrics.json").read_text())
+    first = json.loads((run / "metrics.json").read_text())
+    assert first["eval/networks"] == 3
+    (killed / "metrics.json").unlink()  # as if the run had died while member 2 trained
+    out = subprocess.run([sys.executable, "-m", "tripose.train", f"resume={run}", f"paths.cache_dir={cache}"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "member 1 of 3 (seed 1) is trained" in out.stdout and "training member 2 of 3 (seed 2)" in out.stdout
+    assert json.loads((done / "metrics.json").read_text()) == before  # left as it was
+    again = json.loads((run / "metrics.json").read_text())
+    # Member 2 trained again from its start, with its seed: the same three networks, the same figures.
+    assert _figures(again) == pytest.approx(_figures(first), abs=1e-9)
