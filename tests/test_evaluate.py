@@ -82,10 +82,14 @@ def test_members_train_seeds_and_test_as_one_ensemble(trained, tmp_path):
     assert yaml.safe_load((member / ".hydra" / "overrides.yaml").read_text())[-2:] == ["seed=1", "members=1"]
     m = json.loads((run / "metrics.json").read_text())
     assert m["eval/networks"] == 2 and "single/test/classification" in m and m["time/members_s"] > 0
-    # The member is a run of its own: evaluated alone, its own test figures.
+    # The member is a run of its own: evaluated alone, its own test figures; and it is the run a
+    # separate `seed=1` training makes, figure for figure.
     alone = evaluate_main([f"run_dir={member}", f"out={tmp_path / 'alone'}", f"paths.cache_dir={cache}"])
     own = json.loads((member / "metrics.json").read_text())
     assert alone["test/acc_20"] == pytest.approx(own["test/acc_20"], abs=1e-9) and alone["eval/networks"] == 1
+    separate = json.loads((train_cli(tmp_path / "seed1", cache, [*TINY_TOY, "seed=1"]) / "metrics.json").read_text())
+    assert {k: v for k, v in own.items() if not k.startswith("time/")} == \
+        {k: v for k, v in separate.items() if not k.startswith("time/")}
     # The run's test figures by hand: each network on the same sets, descriptors side by side.
     cfg = compose_run(run, [f"paths.cache_dir={cache}"])
     dm = build_datamodule(cfg)
