@@ -27,7 +27,9 @@ KEYS = ("test/classification", "test/acc_10", "test/acc_20", "test/acc_40", "tes
 def record(run_dir: Path, wall_s: float, commit: str, note: str = "") -> dict:
     """The run's figures and times, written to ``bench/results/lmo_recipe.json`` (atomically)."""
     m = json.loads((run_dir / "metrics.json").read_text())
-    out = {"commit": commit, "wall_s": wall_s, "prepare_s": m["time/prepare_s"], "fit_s": m["time/fit_s"],
+    # A members=K run trains its other networks after the first: their time is fit time too.
+    fit = m["time/fit_s"] + m.get("time/members_s", 0.0)
+    out = {"commit": commit, "wall_s": wall_s, "prepare_s": m["time/prepare_s"], "fit_s": fit,
            "epochs": m["train/epochs"], "note": note, **{k: m[k] for k in KEYS}}
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     tmp = RESULT.with_suffix(".tmp")

@@ -2,6 +2,9 @@
 # Colour-only LM-O with the paper's protocol: per object, the half of the real crops nearest in
 # pose to a template join S_train; the other half is the test set. Crops are cut from the GT
 # boxes (bbox_visib, standing in for a detector), as a colour-only user gets them.
+# Two networks (seeds 0 and 1, 80 epochs each, one after the other on the same sets) matched as
+# one ensemble with k=10 refine vote: within the hour on 2 cores, and 0.10 more acc_20 on the
+# real test crops than one 150-epoch network matched 1-NN (the preset until session 22).
 # `python -m tripose.train +experiment=lmo_colour data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -9,6 +12,7 @@ defaults:
   - override /noise: fractal
   - override /model: wide
 task_name: lmo_colour
+members: 2
 data:
   root: ${paths.data_dir}/lmo
   crop: box
@@ -16,4 +20,8 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  max_epochs: 150
+  max_epochs: 80
+retrieval:
+  k: 10
+  refine: true
+  vote: true
