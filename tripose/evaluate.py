@@ -25,10 +25,9 @@ from omegaconf import DictConfig
 
 from tripose.analysis.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
-from tripose.data.datamodule import EvalBatches
 from tripose.metrics.evaluation import evaluate_descriptors
 from tripose.metrics.retrieval import AngularAccuracy
-from tripose.retrieval.embed import embed, embed_rolled
+from tripose.retrieval.embed import embed_rolled
 from tripose.run.bop_export import export_bop
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
@@ -81,7 +80,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     net = load_ensemble(cfg, ckpt, members).to(dev)
     bf16 = cpu_bf16(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
-    f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), bf16) for s in (db, test))
+    f_db, f_q = dm.embed(net, "db", bf16), dm.embed(net, "test", bf16)
     settings = retrieval_settings(cfg)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,

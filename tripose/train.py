@@ -59,13 +59,14 @@ def run(cfg: DictConfig) -> dict[str, float]:
     t_fit = time.perf_counter() - t1
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     # Tensors only from the checkpoint: hyperparameters are plain values (nn.Modules are ignored).
-    trainer.test(module, datamodule=dm, ckpt_path="best" if cfg.test_best and best else None, weights_only=True)
+    use_best = bool(cfg.test_best and best)
+    trainer.test(module, datamodule=dm, ckpt_path="best" if use_best else None, weights_only=True)
     metrics = {k: float(v) for k, v in module.last_metrics.items()}
     if int(cfg.get("members", 1)) > 1:
         # The other networks, then the figures of all of them together; this one's stay as single/.
         t2 = time.perf_counter()
         members = train_members(cfg, run)
-        tested = Path(best) if cfg.test_best and best else find_checkpoint(out_dir, "last")
+        tested = Path(best) if use_best else find_checkpoint(out_dir, "last")  # the weights just tested
         single = {f"single/{k}": v for k, v in metrics.items()}
         metrics = {**ensemble_figures(cfg, dm, tested, members), **single, "time/members_s": time.perf_counter() - t2}
     metrics.update({

@@ -337,6 +337,13 @@ class TriposeDataModule(L.LightningDataModule):
         self.sets["test"] = real.subset(te)
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
 
+    def embed(self, net: torch.nn.Module, name: str, bf16: bool = False) -> torch.Tensor:
+        """(N, D) descriptors of the prepared set ``name`` (``db``, ``test``, ...) by ``net``, in
+        evaluation batches (:func:`tripose.retrieval.embed.embed`)."""
+        from tripose.retrieval.embed import embed
+
+        return embed(net, (b["x"] for b in EvalBatches(self.sets[name], self.fmt, self.eval_batch_size)), bf16)
+
     def train_dataloader(self) -> DataLoader:
         tr = self.sets["train"]
         clutter = None

@@ -54,10 +54,16 @@ def run_members(run_dir: str | Path) -> list[Path]:
 def member_config(cfg: DictConfig, out: Path, seed: int) -> DictConfig:
     """The run's config for one member: its seed, one network, its own folder, no resume."""
     m = copy.deepcopy(cfg)
+    _as_member(m, seed)
     with open_dict(m):
-        m.seed, m.members, m.resume, m.ckpt_path = seed, 1, None, None
         m.paths.output_dir = str(out)
     return m
+
+
+def _as_member(node: DictConfig, seed: int) -> None:
+    """Sets, in place, what makes a config one member's: its seed, one network, no resume."""
+    with open_dict(node):
+        node.seed, node.members, node.resume, node.ckpt_path = seed, 1, None, None
 
 
 def write_member_record(run_dir: Path, out: Path, seed: int, cfg: DictConfig) -> None:
@@ -71,8 +77,7 @@ def write_member_record(run_dir: Path, out: Path, seed: int, cfg: DictConfig) ->
         saved = OmegaConf.load(hydra_dir / "config.yaml")
     else:  # a run composed outside Hydra (tests, notebooks): its config as it stands, resolved
         overrides, saved = [], OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    with open_dict(saved):
-        saved.seed, saved.members, saved.resume, saved.ckpt_path = seed, 1, None, None
+    _as_member(saved, seed)
     write_text_atomic(out / ".hydra" / "overrides.yaml", yaml.safe_dump(overrides + extra))
     write_text_atomic(out / ".hydra" / "config.yaml", OmegaConf.to_yaml(saved))
 
@@ -97,16 +102,13 @@ def train_members(cfg: DictConfig, run: Callable[[DictConfig], dict]) -> list[Pa
 def ensemble_figures(cfg: DictConfig, dm, ckpt: str | Path, members: list[Path]) -> dict[str, float]:
     """The test figures of the run's network (``ckpt``) and its members' best checkpoints as one
     ensemble, on ``dm``'s templates and test set (prepared), matched as the run's test matches."""
-    from tripose.data.datamodule import EvalBatches
     from tripose.metrics.evaluation import evaluate_descriptors
-    from tripose.retrieval.embed import embed
     from tripose.run.builders import retrieval_settings
     from tripose.run.folders import cpu_bf16, load_ensemble
 
     net = load_ensemble(cfg, ckpt, members)
     db, test = dm.sets["db"], dm.sets["test"]
-    f_db, f_q = (embed(net, (b["x"] for b in EvalBatches(s, dm.fmt, dm.eval_batch_size)), cpu_bf16(cfg))
-                 for s in (db, test))
+    f_db, f_q = dm.embed(net, "db", cpu_bf16(cfg)), dm.embed(net, "test", cpu_bf16(cfg))
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, retrieval_settings(cfg), dm.names, "test",
                               dm.symmetries)
     return {**{k: float(v) for k, v in ev.metrics.items()}, "eval/networks": float(1 + len(members))}
