@@ -295,3 +295,21 @@ def test_tiny_training_on_bop_fixture(bop, tmp_path):
     m = run_tiny(["data=linemod", f"data.root={bop[0]}", "data.min_visib=0.5", "patch.channels=[rgb,depth,normals]"], tmp_path)
     # data=linemod names ids 1, 2 after LineMOD (ape, benchvise).
     assert m["test/n"] == 2 and m["test/obj_ape/n"] == 1 and m["test/obj_benchvise/n"] == 1
+
+
+def test_real_crops_carry_their_boxes_shape(bop):
+    """Box crops keep the detection box's log(w/h) (bbox_visib, what the box-shape gate compares);
+    centre crops the rendered silhouette's, close to the shape of its patch's silhouette."""
+    root, _ = bop
+    src = BopObjects(root, min_visib=0.5)
+    a = src.real_samples(CUBE, SIZE, "box")
+    want = []
+    for s, f, k in zip(a["scene"], a["frame"], a["inst"]):
+        x, y, w, h = src.instance_box(int(s), int(f), int(k))
+        want.append(np.log(w / h))
+    assert a["aspect"].dtype == np.float32 and np.allclose(a["aspect"], want, atol=1e-6)
+    assert np.ptp(a["aspect"]) > 0.1  # the fixture's boxes are not all one shape
+    c = src.real_samples(CUBE, SIZE, "centre")
+    from tripose.retrieval.aspect import mask_log_aspect
+    in_patch = mask_log_aspect(torch.from_numpy(c["silhouette"])).numpy()
+    assert np.abs(c["aspect"] - in_patch).max() < 0.15

@@ -74,6 +74,8 @@ def test_in_channels_follow_patch_channels():
         ("ema_decay=1.0", "ema_decay"),
         ("ema_decay=0", "ema_decay"),
         ("members=0", "members"),
+        ("retrieval.aspect_tol=-0.1", "retrieval.aspect_tol"),
+        ("retrieval.aspect_tol=true", "retrieval.aspect_tol"),
     ],
 )
 def test_bad_values_name_their_key(override, key):

@@ -66,7 +66,18 @@ def test_evaluate_with_refinement_and_default_output_folder(trained):
     assert m["test/mean_angle_err"] != pytest.approx(nn["test/mean_angle_err"], abs=1e-6)
 
 
-def test_members_train_seeds_and_test_as_one_ensemble(trained, tmp_path):
+def test_a_runs_test_figures_use_its_inplane_variants_and_box_shape_gate(trained, tmp_path):
+    """A run trained with in-plane test variants and the box-shape gate reports the figures that
+    tripose.evaluate gives it (both from ensemble_figures' matching), not the plain matching's."""
+    _, cache = trained
+    keys = ["retrieval.inplane_tta=[-7.5,7.5]", "retrieval.aspect_tol=0.3", "retrieval.k=3", "retrieval.vote=true"]
+    run = train_cli(tmp_path / "run", cache, [*TINY_TOY, *keys])
+    m = json.loads((run / "metrics.json").read_text())
+    assert "single/test/classification" not in m and m["eval/networks"] == 1
+    again = evaluate_main([f"run_dir={run}", f"out={tmp_path / 'eval'}", f"paths.cache_dir={cache}"])
+    for k in ("test/classification", "test/acc_20", "test/mean_angle_err", "test/n"):
+        assert again[k] == pytest.approx(m[k], abs=1e-6), k
+
     import torch
     import yaml
 

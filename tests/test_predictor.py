@@ -9,6 +9,7 @@ import sys
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from tests.conftest import ROOT
 from tests.test_evaluate import TINY_TOY, train_cli
@@ -142,6 +143,33 @@ def test_an_ensemble_predictor_runs_every_network(runs):
     np.testing.assert_allclose(a.t, b.t, atol=1e-6)
     with pytest.raises(RunDirError, match=r"ensemble member .*patch\.channels"):
         Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"], ensemble=[rgb])
+
+
+def test_the_predictor_matches_as_the_runs_test_did(runs):
+    """from_run takes the run's retrieval group (here overridden as a run would be trained): k,
+    refine, and the box-shape gate, which keeps every candidate within the tolerance of the
+    detection box's shape, even against the nearest template's own patch."""
+    from tripose.retrieval.aspect import box_log_aspect
+
+    rgbd, rgb, cache = runs
+    plain = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    assert (plain.k, plain.refine, plain.aspect_tol) == (5, False, None)
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "retrieval.k=7", "retrieval.refine=true",
+                                           "retrieval.aspect_tol=0.1"])
+    assert (p.k, p.refine, p.aspect_tol) == (7, True, 0.1)
+    shapes = p.db_aspect
+    wide = int(shapes.argmax())  # the widest template, shown as its own patch in the tallest one's box
+    assert float(shapes.max() - shapes.min()) > 0.3
+    x = p.fmt(p.db.rgb[wide: wide + 1].float() / 255, p.db.depth[wide: wide + 1].float())
+    assert int(plain.match_inputs(x).neighbours[0, 0]) == wide
+    tall = [[0.0, 0.0, float(torch.exp(shapes.min())) * 20, 20.0]]
+    m = p.match_inputs(x, boxes=tall)
+    got = m.neighbours[0][m.neighbours[0] >= 0]  # fewer than k templates have that shape: empty slots
+    assert len(got) >= 1 and (shapes[got] - box_log_aspect(tall)).abs().max() <= 0.1
+    assert int(m.neighbours[0, 0]) != wide
+    # A box of the template's own shape leaves it the answer.
+    own = [[0.0, 0.0, float(torch.exp(shapes[wide])) * 20, 20.0]]
+    assert int(p.match_inputs(x, boxes=own).neighbours[0, 0]) == wide
 
 
 def test_bad_inputs_name_the_problem(runs):

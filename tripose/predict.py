@@ -1,11 +1,13 @@
 """Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
 
 ``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
-bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5] [ensemble=<run>,...]``
+bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]``
 
 ``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``camera`` is a BOP
 ``camera.json`` (fx, fy, cx, cy, depth_scale); a depth PNG's values times ``depth_scale`` are
-metres (BOP's camera.json gives it in millimetres per unit, which is read as such).
+metres (BOP's camera.json gives it in millimetres per unit, which is read as such). Detections
+are matched as the run's test was (its ``retrieval`` group); ``k`` answers per detection, the best
+and its alternatives (default: the run's ``retrieval.k``, at least 5).
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import yaml
 KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
         "detections", "image_id", "scene_id", "ensemble")
 USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
-                      bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=5]
+                      bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>]
                       [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]]
        tripose-predict ... detections=<BOP detections.json> image_id=<n> [scene_id=<n>]   (instead of bbox)
        (or python -m tripose.predict ...)
@@ -136,7 +138,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
 
     try:
         with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
-            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args.get("k", 5)),
+            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
                                    device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")))
             out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:

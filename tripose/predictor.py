@@ -28,6 +28,7 @@ from tripose.data.samples import SampleSet
 from tripose.data.view import View
 from tripose.geometry.camera import ray_to_axis_rotation, translation_from_template
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
+from tripose.retrieval.aspect import box_log_aspect
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match
@@ -96,6 +97,8 @@ class Predictor:
             box in one pass (:mod:`tripose.data.crop`), ``centre`` searches for the 3D centre.
         box_scale: a box crop's window side over the box's larger side (``patch.box_scale``).
         vote: the top-k vote for the object (``retrieval.vote``).
+        aspect_tol: the box-shape gate (``retrieval.aspect_tol``): with a detection box, templates
+            whose silhouette box's ``log(w/h)`` differs by more are not candidates; None: off.
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
@@ -104,6 +107,7 @@ class Predictor:
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
+        aspect_tol: float | None = None,
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -112,6 +116,8 @@ class Predictor:
             raise ValueError("box crops need each template's centre and focal length (templates cut by an older "
                              "tripose: delete the run's template cache to render them again)")
         self.crop, self.box_scale, self.vote = crop, float(box_scale), vote
+        self.aspect_tol = None if aspect_tol is None else float(aspect_tol)
+        self.db_aspect = db.box_aspect() if aspect_tol is not None else None
         self.device = resolve_device(device)
         self.net, self.fmt, self.db, self.names, self.size = net.eval().to(self.device), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
@@ -129,9 +135,13 @@ class Predictor:
         self.surface_offset = torch.where(centre_depth < 1.0, (centre_depth - 0.5) * self.cube, torch.zeros(()))
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int = 5,
-                 refine: bool = False, device: str = "auto", ensemble: Sequence[str | Path] = ()) -> "Predictor":
+    def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int | None = None,
+                 refine: bool | None = None, device: str = "auto", ensemble: Sequence[str | Path] = ()) -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders).
+
+        Detections are matched as the run's test was (its ``retrieval`` group: ``k``, ``refine``,
+        ``vote``, ``aspect_tol``); ``k`` and ``refine`` given here replace the run's (``k`` is at
+        least 5 by default, for the alternatives).
 
         A run trained with ``members=K`` brings its members; ``ensemble``: other trained runs (e.g.
         other seeds) whose best checkpoints' descriptors join too
@@ -151,18 +161,27 @@ class Predictor:
         dm = build_datamodule(cfg)
         dm.setup("predict")
         members = [*run_members(run_dir), *ensemble]
+        r = cfg.retrieval
+        k = max(int(r.k), 5) if k is None else k
+        refine = bool(r.refine) if refine is None else refine
+        tol = r.get("aspect_tol")
         return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
-                   cfg.retrieval.backend, cfg.retrieval.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
-                   vote=bool(cfg.retrieval.get("vote", False)), device=device)
+                   r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
+                   vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol))
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
         """(B, C, S, S) network inputs -> (B, D) descriptors."""
         return embed(self.net, [x[i: i + 512] for i in range(0, len(x), 512)], self.bf16)
 
-    def match_inputs(self, x: torch.Tensor, k: int | None = None) -> Matches:
-        """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame."""
-        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote)
+    def match_inputs(self, x: torch.Tensor, k: int | None = None, boxes: Sequence[Sequence[float]] | None = None) -> Matches:
+        """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame. ``boxes``:
+        the B detection boxes [x, y, w, h], for the box-shape gate (``aspect_tol``)."""
+        gate = None
+        if self.aspect_tol is not None and boxes is not None:
+            gate = (box_log_aspect(boxes).repeat_interleave(len(x) // len(boxes)), self.db_aspect)
+        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote,
+                     aspect=gate, aspect_tol=self.aspect_tol)
 
     # --- images -------------------------------------------------------------------------------
     def _check(self, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -285,12 +304,12 @@ class Predictor:
             qs = torch.tensor([0.1, 0.3, 0.5, 0.7, 0.9], dtype=self.extents.dtype)
             zs = (K[0, 0] * torch.quantile(self.extents, qs) / extent_px).tolist()
             xin = torch.cat([self._cut(view, ray * zc)[0] for zc in zs])
-            z = zs[int(self.match_inputs(xin, 1).distance.argmin())]
+            z = zs[int(self.match_inputs(xin, 1, None if box is None else [[x, y, bw, bh]]).distance.argmin())]
         X = ray * z
         answer = None
         for _ in range(4):
             xin, Rc = self._cut(view, X)
-            m = self.match_inputs(xin)
+            m = self.match_inputs(xin, boxes=None if box is None else [[x, y, bw, bh]])
             best = int(m.best[0])
             if box is not None and centre is None:
                 # The box centre is not the object centre's projection: shift by the matched
@@ -341,7 +360,7 @@ class Predictor:
             cuts = [cut_box(view, b, max(z, self.cube), self.cube, self.size, self.box_scale) for b, z in zip(boxes, zs)]
             rgb = torch.from_numpy(np.stack([c.patch.rgb for c in cuts]))
             d = torch.from_numpy(np.stack([c.patch.depth for c in cuts]))
-            m = self.match_inputs(self.fmt(rgb, d))
+            m = self.match_inputs(self.fmt(rgb, d), boxes=boxes)
             for i, cut in enumerate(cuts):
                 best = int(m.best[i])
                 X = translation_from_template(cut.Rc, cut.focal, self.db.centre[best].double().numpy(),

@@ -62,13 +62,17 @@ def run(cfg: DictConfig) -> dict[str, float]:
     use_best = bool(cfg.test_best and best)
     trainer.test(module, datamodule=dm, ckpt_path="best" if use_best else None, weights_only=True)
     metrics = {k: float(v) for k, v in module.last_metrics.items()}
-    if int(cfg.get("members", 1)) > 1:
-        # The other networks, then the figures of all of them together; this one's stay as single/.
+    several = int(cfg.get("members", 1)) > 1
+    if several or cfg.retrieval.get("inplane_tta"):
+        # The other networks, then the figures of all of them together (this one's stay as
+        # single/); or this one matched with its in-plane variants, as tripose.evaluate does.
         t2 = time.perf_counter()
-        members = train_members(cfg, run)
+        members = train_members(cfg, run) if several else []
         tested = Path(best) if use_best else find_checkpoint(out_dir, "last")  # the weights just tested
-        single = {f"single/{k}": v for k, v in metrics.items()}
-        metrics = {**ensemble_figures(cfg, dm, tested, members), **single, "time/members_s": time.perf_counter() - t2}
+        single = {f"single/{k}": v for k, v in metrics.items()} if several else {}
+        metrics = {**ensemble_figures(cfg, dm, tested, members), **single}
+        if several:
+            metrics["time/members_s"] = time.perf_counter() - t2
     metrics.update({
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
         "train/steps": float(trainer.global_step),

@@ -97,6 +97,13 @@ def rotate_patches(
     return rgb_r, depth_r.contiguous(), mask_r.contiguous(), normals_r
 
 
+def roll_masks(mask: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
+    """Rolls masks alone as :func:`rotate_patches` rolls a patch's: (B, 1, S, S) bool, (B,)
+    radians -> (B, 1, S, S) bool (nearest neighbour; what comes from outside is empty)."""
+    planes = mask[:, 0].to(torch.uint8).contiguous().numpy()
+    return torch.from_numpy(_warp(planes, _inverse_maps(angle, mask.shape[-1]), cv2.INTER_NEAREST))[:, None] > 0
+
+
 class InplaneJitter:
     """Uniform random in-plane angles in [-max_deg, max_deg] (config ``augment.inplane_deg``).
 

@@ -46,6 +46,10 @@ retrieval:
   k: 1
   refine: false
   vote: false     # the object the top-k vote for (inverse-distance weights) instead of the top-1's
-  # tripose.evaluate only: each query also matched rolled in-plane by these degrees (e.g. [-7.5, 7.5]);
-  # the most confident variant answers, its rotation rolled back.
+  # Each test query also matched rolled in-plane by these degrees (e.g. [-7.5, 7.5]); the most
+  # confident variant answers, its rotation rolled back (tripose.evaluate and a run's test figures).
   inplane_tta: []
+  # The box-shape gate: templates whose silhouette box's |log(w/h)| differs from the query's
+  # detection box's by more are not candidates (null: off; 0.26 is the real LM-O training crops'
+  # 99th percentile against their GT-nearest template, docs/real-photos.md).
+  aspect_tol: null

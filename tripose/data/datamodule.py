@@ -167,8 +167,9 @@ class TripletBatches(IterableDataset):
 
 
 class EvalBatches(Dataset):
-    """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4), and
-    ``index`` (b,), the samples' positions in the set.
+    """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4),
+    ``aspect`` (b,) their boxes' ``log(w/h)`` (:meth:`SampleSet.box_aspect`, for the retrieval's
+    box-shape gate) and ``index`` (b,), the samples' positions in the set.
 
     With ``world > 1`` this process gets the ``rank``-th of ``world`` contiguous, near-equal
     shards of the set (without the padding a ``DistributedSampler`` would repeat): the queries'
@@ -182,6 +183,7 @@ class EvalBatches(Dataset):
             raise ValueError(f"{len(samples)} evaluation samples cannot be shared by {world} processes")
         self.s, self.fmt, self.batch = samples, fmt, batch
         self.start, self.stop = rank * len(samples) // world, (rank + 1) * len(samples) // world
+        self.aspect = samples.box_aspect()
 
     def __len__(self) -> int:
         return (self.stop - self.start + self.batch - 1) // self.batch
@@ -192,7 +194,8 @@ class EvalBatches(Dataset):
         lo = self.start + i * self.batch
         sl = slice(lo, min(lo + self.batch, self.stop))
         x = self.fmt(self.s.rgb[sl].float() / 255, self.s.depth[sl].float())
-        return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl], "index": torch.arange(sl.start, sl.stop)}
+        return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl], "aspect": self.aspect[sl],
+                "index": torch.arange(sl.start, sl.stop)}
 
 
 class TriposeDataModule(L.LightningDataModule):

@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from tripose.data.crop import Cut, check_crop, cut_box, cut_centre
+from tripose.data.crop import Cut, check_crop, cut_box, cut_centre, mask_box
 from tripose.data.view import View
 from tripose.geometry.quaternion import matrix_to_quaternion
 
@@ -27,7 +27,7 @@ class RealCrops:
     """
 
     COLUMNS = ("rgb", "depth", "mask", "obj", "q", "centre", "focal", "scene", "frame", "inst", "visib", "has_depth",
-               "silhouette")
+               "silhouette", "aspect")
 
     def __init__(self, cube: float, size: int, crop: str = "centre", box_scale: float = 1.2) -> None:
         self.cube, self.size, self.crop, self.box_scale = cube, size, check_crop(crop), box_scale
@@ -79,6 +79,10 @@ class RealCrops:
         c["frame"].append(frame)
         c["inst"].append(inst)
         c["visib"].append(visib)
+        # The box's shape for the retrieval's box-shape gate: the detection box, else the rendered
+        # silhouette's bounds; unknown (NaN) without either.
+        shape = box if box is not None else (mask_box(silhouette) if silhouette is not None else None)
+        c["aspect"].append(np.float32(np.log(shape[2] / shape[3])) if shape else np.float32(np.nan))
         # Measured depth inside the cube somewhere around the centre, not just a depth file.
         c["has_depth"].append(has_depth and bool((middle < 1.0).any()))
 
@@ -90,7 +94,8 @@ class RealCrops:
     def arrays(self) -> dict[str, np.ndarray]:
         """rgb (N,3,S,S) uint8, depth (N,1,S,S) float16, mask (N,1,S,S) bool, obj (N,) int64,
         q (N,4) float32, centre (N,3) float32, focal (N,) float32, scene/frame/inst (N,) int64,
-        visib (N,) float32, has_depth (N,) bool; silhouette (N,1,S,S) bool when the crops had one."""
+        visib (N,) float32, has_depth (N,) bool; silhouette (N,1,S,S) bool when the crops had one;
+        aspect (N,) float32 ``log(w / h)`` of each crop's box when every crop has one."""
         c = self._cols
         if not c["obj"]:
             raise ValueError("no real crop was cut")
@@ -104,4 +109,7 @@ class RealCrops:
         out["has_depth"] = np.asarray(c["has_depth"], bool)
         if c["silhouette"]:
             out["silhouette"] = np.stack(c["silhouette"])
+        aspect = np.asarray(c["aspect"], np.float32)
+        if np.isfinite(aspect).all():
+            out["aspect"] = aspect
         return out

@@ -89,6 +89,8 @@ class SampleSet:
             them: BOP's real crops, whose silhouette is rendered at the GT pose (occluders in
             front of the object included). It lets training swap a photo's surroundings
             (``data.p_real_swap``); :meth:`object_mask` falls back to ``mask``.
+        aspect: optional (N,) float32 ``log(w / h)`` of each crop's detection box (BOP's real
+            crops: the box a detector would give); :meth:`box_aspect` falls back to the object mask's.
     """
 
     rgb: torch.Tensor
@@ -100,8 +102,9 @@ class SampleSet:
     centre: torch.Tensor | None = None
     focal: torch.Tensor | None = None
     silhouette: torch.Tensor | None = None
+    aspect: torch.Tensor | None = None
 
-    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal", "silhouette")
+    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal", "silhouette", "aspect")
 
     def __post_init__(self) -> None:
         if self.real is None:
@@ -113,7 +116,7 @@ class SampleSet:
     @classmethod
     def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
         t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
-        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal", "silhouette") if k in a}
+        extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal", "silhouette", "aspect") if k in a}
         return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool), **extra)
 
     def subset(self, idx: torch.Tensor) -> SampleSet:
@@ -123,6 +126,13 @@ class SampleSet:
     def object_mask(self) -> torch.Tensor:
         """(N, 1, S, S) bool: the object's pixels (``silhouette`` where given, else ``mask``)."""
         return self.mask if self.silhouette is None else self.silhouette
+
+    def box_aspect(self) -> torch.Tensor:
+        """(N,) float32 ``log(w / h)`` of each sample's box: the detection box where stored, else
+        the object mask's bounds (a rendered patch is cut from its silhouette's box)."""
+        from tripose.retrieval.aspect import mask_log_aspect
+
+        return self.aspect if self.aspect is not None else mask_log_aspect(self.object_mask())
 
     @staticmethod
     def cat(sets: Sequence[SampleSet]) -> SampleSet:

@@ -249,7 +249,7 @@ def build_sets(
 
 
 #: Bump when the way real crops are cut changes.
-REAL_VERSION = 4  # 2: centre and focal of each crop; 3: the GT instance index; 4: BOP silhouettes
+REAL_VERSION = 5  # 2: centre and focal of each crop; 3: the GT instance index; 4: BOP silhouettes; 5: box shapes
 
 
 def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.ndarray], bool]:

@@ -80,8 +80,9 @@ class TriposeModule(L.LightningModule):
     # --- evaluation: loader 0 = templates, loader 1 = queries --------------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> None:
         out = {"f": self.net(batch["x"]).float().cpu(), "obj": batch["obj"].cpu(), "q": batch["q"].cpu()}
-        if "index" in batch:
-            out["index"] = batch["index"].cpu()
+        for k in ("index", "aspect"):
+            if k in batch:
+                out[k] = batch[k].cpu()
         self._eval.setdefault(dataloader_idx, []).append(out)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int, dataloader_idx: int = 0) -> None:
@@ -97,8 +98,11 @@ class TriposeModule(L.LightningModule):
             return
         db, qs = cat[0], cat[1]
         qs = self._gather_queries(qs)  # every rank evaluates the whole set: the same figures everywhere
+        # The box-shape gate, like the in-plane variants, is for test queries: validation picks the
+        # epoch on what the descriptors alone match.
+        aspect = (qs["aspect"], db["aspect"]) if prefix == "test" and "aspect" in qs and "aspect" in db else None
         ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], self.retrieval,
-                                  self.names or None, prefix, self.symmetries)
+                                  self.names or None, prefix, self.symmetries, aspect=aspect)
         m, res = ev.metrics, ev.matches
         self.last_metrics = m
         self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,

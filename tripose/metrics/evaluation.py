@@ -36,6 +36,7 @@ def evaluate_descriptors(
     gt_obj: torch.Tensor, gt_q: torch.Tensor, settings: RetrievalSettings = RetrievalSettings(),
     names: Sequence[str] | None = None, prefix: str = "test", symmetries: Sequence[torch.Tensor] | None = None,
     index: Index | None = None, f_rolled: Sequence[tuple[float, torch.Tensor]] = (),
+    aspect: tuple[torch.Tensor, torch.Tensor] | None = None, rolled_db_aspect: Sequence[torch.Tensor] = (),
 ) -> Evaluation:
     """Matches query descriptors against the templates and computes the figures.
 
@@ -50,13 +51,34 @@ def evaluate_descriptors(
         index: an index already built over the templates' descriptors.
         f_rolled: (angle in radians, (Q, D) descriptors of the queries rolled in-plane by it):
             each query's most confident variant answers (:func:`tripose.retrieval.match.merge_rolled`).
+        aspect: ((Q,) the queries' detection boxes', (N,) the templates' ``log(w/h)``): the box-shape
+            gate of ``settings.aspect_tol``.
+        rolled_db_aspect: per ``f_rolled`` variant, (N,) the templates' ``log(w/h)`` rolled back
+            by its angle (:func:`tripose.retrieval.aspect.rolled_mask_log_aspects`); without
+            them, the variants are gated on the plain templates' shapes.
     """
     if index is None:
         if f_db is None:
             raise ValueError("evaluate_descriptors needs the template descriptors or their index")
         index = settings.index(f_db)
-    m = settings.match(index, db_obj, db_q, f_q)
+    m = settings.match(index, db_obj, db_q, f_q, aspect)
     if f_rolled:
-        m = merge_rolled(m, [(a, settings.match(index, db_obj, db_q, f)) for a, f in f_rolled])
+        shapes = list(rolled_db_aspect) or [None] * len(f_rolled)
+        if len(shapes) != len(f_rolled):
+            raise ValueError(f"{len(shapes)} rolled template shapes for {len(f_rolled)} rolled query sets")
+        gates = [aspect if aspect is None or t is None else (aspect[0], t) for t in shapes]
+        m = merge_rolled(m, [(a, settings.match(index, db_obj, db_q, f, g)) for (a, f), g in zip(f_rolled, gates)])
     metrics = retrieval_metrics(m.obj, m.q, gt_obj, gt_q, names, prefix, symmetries=symmetries)
     return Evaluation(metrics, m, index)
+
+
+def gate_inputs(db, queries, settings: RetrievalSettings) -> dict:
+    """:func:`evaluate_descriptors`' box-shape keywords for two sample sets
+    (:class:`tripose.data.samples.SampleSet`): the queries' and templates' box shapes, and the
+    templates' rolled back for each in-plane variant; nothing when ``settings`` has no gate."""
+    if settings.aspect_tol is None:
+        return {}
+    from tripose.retrieval.aspect import rolled_mask_log_aspects
+
+    return {"aspect": (queries.box_aspect(), db.box_aspect()),
+            "rolled_db_aspect": rolled_mask_log_aspects(db.object_mask(), settings.inplane_tta)}

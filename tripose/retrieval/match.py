@@ -6,7 +6,8 @@ distance-weighted average of the top-k neighbours that show the top-1's object a
 the top-1's; that interpolates between grid poses. Neighbours far from the top-1's pose (the
 other side of a symmetric object, say) are left out, since averaging across them gives a pose
 that none of them supports. With ``vote``, the object is the one the top-k favour (inverse
-distance weights), not the top-1's alone.
+distance weights), not the top-1's alone. With ``aspect_tol``, the neighbours are the nearest
+templates whose silhouette box has the detection box's shape (:mod:`tripose.retrieval.aspect`).
 """
 from __future__ import annotations
 
@@ -15,7 +16,11 @@ from dataclasses import dataclass
 import torch
 
 from tripose.geometry.quaternion import quaternion_angle, rotate_pose
+from tripose.retrieval.aspect import aspect_allowed
 from tripose.retrieval.index import Index
+
+#: Neighbours fetched per query before the box-shape gate keeps the first k allowed ones.
+GATE_FETCH = 256
 
 
 @dataclass(frozen=True)
@@ -56,16 +61,23 @@ class RetrievalSettings:
     refine: bool = False
     vote: bool = False
     #: In-plane rolls of each query, degrees, matched besides the query itself (``tripose.evaluate``
-    #: only): the most confident match wins (:func:`merge_rolled`).
+    #: and a run's ensemble figures): the most confident match wins (:func:`merge_rolled`).
     inplane_tta: tuple[float, ...] = ()
+    #: The largest ``|log(w/h)|`` difference between a query's detection box and a candidate
+    #: template's silhouette box (None: no gate; :mod:`tripose.retrieval.aspect`).
+    aspect_tol: float | None = None
 
     def index(self, descriptors: torch.Tensor) -> Index:
         """The templates' index under these settings; ``descriptors`` (N, D)."""
         return Index(descriptors, self.backend, self.kind)
 
-    def match(self, index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor) -> Matches:
-        """:func:`match` under these settings."""
-        return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote)
+    def match(self, index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor,
+              aspect: tuple[torch.Tensor, torch.Tensor] | None = None) -> Matches:
+        """:func:`match` under these settings; ``aspect`` = ((Q,) queries', (N,) templates'
+        ``log(w/h)``) applies ``aspect_tol`` (without it, or without a tolerance, no gate)."""
+        gate = aspect if self.aspect_tol is not None else None
+        return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote, aspect=gate,
+                     aspect_tol=self.aspect_tol)
 
 
 def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
@@ -89,6 +101,7 @@ def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 def match(
     index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor, k: int = 1,
     refine: bool = False, refine_max_deg: float = 25.0, vote: bool = False,
+    aspect: tuple[torch.Tensor, torch.Tensor] | None = None, aspect_tol: float | None = None,
 ) -> Matches:
     """Matches query descriptors against the templates.
 
@@ -101,11 +114,18 @@ def match(
             descriptor distance, keeping neighbours within ``refine_max_deg`` of the top-1's pose.
         vote: the object is the one with the largest sum of inverse descriptor distances over
             the top-k (not the top-1's alone), and its nearest neighbour takes the top-1's place.
+        aspect: ((Q,) the queries' detection boxes', (N,) the templates' silhouette boxes'
+            ``log(w / h)``), with ``aspect_tol``: the k neighbours are the nearest templates within
+            the tolerance among the :data:`GATE_FETCH` nearest (a query with none there keeps its
+            plain neighbours: the descriptor is then all the evidence there is).
 
     Returns:
         :class:`Matches`.
     """
-    d, i = index.search(queries, k=k)
+    if aspect is not None and aspect_tol is not None:
+        d, i = _gated_search(index, queries, k, aspect[0], aspect[1], aspect_tol)
+    else:
+        d, i = index.search(queries, k=k)
     valid = i >= 0
     i_safe = i.clamp(min=0)
     first = torch.zeros(len(i), dtype=torch.long)  # the answer's position among the neighbours
@@ -129,6 +149,22 @@ def match(
         w = keep / (l2 + 1e-3 * l2_best + 1e-12)
         q = average_quaternions(nq, w)
     return Matches(obj=obj, q=q, distance=d.gather(1, first[:, None])[:, 0], neighbours=i, distances=d, best=best)
+
+
+def _gated_search(index: Index, queries: torch.Tensor, k: int, q_aspect: torch.Tensor, db_aspect: torch.Tensor,
+                  tol: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(Q, k) distances and indices of the nearest templates the box shape allows (-1 / inf pads)."""
+    if len(q_aspect) != len(queries):
+        raise ValueError(f"{len(q_aspect)} query box shapes for {len(queries)} queries")
+    d, i = index.search(queries, k=max(k, GATE_FETCH))
+    if i.numel() and len(db_aspect) <= int(i.max()):
+        raise ValueError(f"{len(db_aspect)} template box shapes for an index of more templates")
+    ok = aspect_allowed(q_aspect.to(d.device), db_aspect.to(d.device), i, tol)
+    ok |= ~ok.any(1, keepdim=True)  # nothing allowed: the plain neighbours
+    # Allowed neighbours first, each group in distance order (a stable sort on the flag).
+    order = torch.sort((~ok).to(torch.int8), dim=1, stable=True).indices[:, :k]
+    d, i, ok = d.gather(1, order), i.gather(1, order), ok.gather(1, order)
+    return torch.where(ok, d, torch.inf), torch.where(ok, i, -1)
 
 
 def merge_rolled(plain: Matches, rolled: list[tuple[float, Matches]]) -> Matches:

@@ -101,8 +101,10 @@ def build_module(cfg: DictConfig, dm: TriposeDataModule) -> TriposeModule:
 def retrieval_settings(cfg: DictConfig) -> RetrievalSettings:
     """The ``retrieval`` group as :class:`~tripose.retrieval.match.RetrievalSettings`."""
     r = cfg.retrieval
+    tol = r.get("aspect_tol")
     return RetrievalSettings(backend=str(r.backend), kind=str(r.kind), k=int(r.k), refine=bool(r.refine),
-                             vote=bool(r.get("vote", False)), inplane_tta=tuple(float(a) for a in r.get("inplane_tta") or ()))
+                             vote=bool(r.get("vote", False)), inplane_tta=tuple(float(a) for a in r.get("inplane_tta") or ()),
+                             aspect_tol=None if tol is None else float(tol))
 
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:

@@ -143,3 +143,6 @@ def validate_retrieval(cfg: DictConfig) -> None:
     tta = list(r.get("inplane_tta") or [])
     if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and -180 < a < 180 and a != 0 for a in tta):
         raise ConfigError(f"retrieval.inplane_tta must list non-zero rolls in degrees within (-180, 180), got {tta}")
+    tol = r.get("aspect_tol")
+    if tol is not None and (isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0):
+        raise ConfigError(f"retrieval.aspect_tol must be null or a positive |log(w/h)| difference (e.g. 0.26), got {tol!r}")

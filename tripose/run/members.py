@@ -101,14 +101,18 @@ def train_members(cfg: DictConfig, run: Callable[[DictConfig], dict]) -> list[Pa
 
 def ensemble_figures(cfg: DictConfig, dm, ckpt: str | Path, members: list[Path]) -> dict[str, float]:
     """The test figures of the run's network (``ckpt``) and its members' best checkpoints as one
-    ensemble, on ``dm``'s templates and test set (prepared), matched as the run's test matches."""
-    from tripose.metrics.evaluation import evaluate_descriptors
+    ensemble (``members`` empty: the network alone), on ``dm``'s templates and test set (prepared),
+    matched as ``tripose.evaluate`` matches: the ``retrieval`` group, its in-plane variants and
+    box-shape gate included."""
+    from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs
+    from tripose.retrieval.embed import embed_rolled
     from tripose.run.builders import retrieval_settings
     from tripose.run.folders import cpu_bf16, load_ensemble
 
-    net = load_ensemble(cfg, ckpt, members)
+    net, bf16, settings = load_ensemble(cfg, ckpt, members), cpu_bf16(cfg), retrieval_settings(cfg)
     db, test = dm.sets["db"], dm.sets["test"]
-    f_db, f_q = dm.embed(net, "db", cpu_bf16(cfg)), dm.embed(net, "test", cpu_bf16(cfg))
-    ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, retrieval_settings(cfg), dm.names, "test",
-                              dm.symmetries)
+    f_db, f_q = dm.embed(net, "db", bf16), dm.embed(net, "test", bf16)
+    rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
+    ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
+                              f_rolled=rolled, **gate_inputs(db, test, settings))
     return {**{k: float(v) for k, v in ev.metrics.items()}, "eval/networks": float(1 + len(members))}

@@ -4,7 +4,10 @@
 # boxes (bbox_visib, standing in for a detector), as a colour-only user gets them.
 # Two networks (seeds 0 and 1, 80 epochs each, one after the other on the same sets) matched as
 # one ensemble with k=10 refine vote: within the hour on 2 cores, and 0.10 more acc_20 on the
-# real test crops than one 150-epoch network matched 1-NN (the preset until session 22).
+# real test crops than one 150-epoch network matched 1-NN (the preset until session 22). The test
+# queries are also matched rolled by +-7.5 deg (half the templates' in-plane step), and only
+# against templates whose silhouette box has the detection box's shape (aspect_tol: the real
+# training crops' 99th percentile of |log(w/h)| against their GT-nearest template).
 # `python -m tripose.train +experiment=lmo_colour data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -25,3 +28,5 @@ retrieval:
   k: 10
   refine: true
   vote: true
+  inplane_tta: [-7.5, 7.5]
+  aspect_tol: 0.26
