@@ -6,8 +6,9 @@ query over the same templates). The set-up is the LM-O colour preset's: ``model=
 box crops, 8 objects x 623 templates = 4,984, bf16 autocast as the CPU trainer runs; the network
 is untrained and the templates are random patches (the time does not depend on the weights or on
 what the templates show). Two figures: each detection alone (one ``predict`` call per box) and a
-frame's detections in one call, per detection; both again for two networks side by side (an
-ensemble of two seeds, ``members=2``).
+frame's detections in one call, per detection; both again as ``+experiment=lmo_colour`` matches:
+two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refine vote`` and the
+box-shape gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10).
 
 ``python -m bench.detection_real``
 """
@@ -57,11 +58,14 @@ def main(max_frames: int = 100) -> dict:
     fmt = InputFormat(("rgb",), "fixed", 0.25)
     images = {key: src.read_frame(*key) for key in frames}  # I/O is not the Predictor's time
     out = {"frames": len(frames), "templates": len(db)}
-    # One network (the preset), and two seeds' networks side by side (members=2 / ensemble=).
-    for tag, members in (("", 1), ("ensemble2_", 2)):
+    # One network matched 1-NN (k=5 answers), and the preset: two seeds' networks side by side
+    # (members=2), k=10 refine vote, the box-shape gate.
+    plain = {"k": 5}
+    preset = {"k": 10, "refine": True, "vote": True, "aspect_tol": 0.26}
+    for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset)):
         nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
         net = nets[0] if members == 1 else DescriptorEnsemble(nets)
-        p = Predictor(net, fmt, db, src.names, size, k=5, bf16=True, crop="box", device="cpu")
+        p = Predictor(net, fmt, db, src.names, size, bf16=True, crop="box", device="cpu", **how)
         ms, per = _time_detections(p, frames, images)
         out.update({f"{tag}one_median_ms": float(np.median(ms)), f"{tag}one_p90_ms": float(np.percentile(ms, 90)),
                     f"{tag}frame_batched_median_ms": float(np.median(per)),
@@ -100,9 +104,10 @@ def report(r: dict) -> str:
         f"| a frame's detections in one call, per detection | {r['frame_batched_median_ms']:.2f} | "
         f"{r['frame_batched_p90_ms']:.2f} | - | - |",
     ] + ([
-        f"| two networks (`members=2`), one detection per call | {r['ensemble2_one_median_ms']:.2f} | "
+        f"| the preset's matching (two networks, k=10 refine vote, box-shape gate), one detection per call | "
+        f"{r['ensemble2_one_median_ms']:.2f} | "
         f"{r['ensemble2_one_p90_ms']:.2f} | - | - |",
-        f"| two networks, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
+        f"| the preset's matching, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
         f"{r['ensemble2_frame_batched_p90_ms']:.2f} | - | - |",
     ] if "ensemble2_one_median_ms" in r else []))
 

@@ -84,7 +84,7 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     settings = retrieval_settings(cfg)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
-                              f_rolled=rolled, **gate_inputs(db, test, settings))
+                              f_rolled=rolled, **gate_inputs(db, test.box_aspect(), settings))
     metrics, res, index = dict(ev.metrics), ev.matches, ev.index
     if export == "bop":
         metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir, detections))

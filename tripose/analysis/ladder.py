@@ -12,7 +12,9 @@ instances and poses:
 5. ``real crops``: the photos themselves.
 
 The drop between two rungs is what that difference costs the network; the grid oracle bounds
-what 1-NN can reach at all.
+what 1-NN can reach at all. Every other rung is matched as the run's test is (the ``retrieval``
+group: k, refine, vote, the in-plane variants and the box-shape gate; a render's box is its
+silhouette's, a real crop's its detection box).
 """
 from __future__ import annotations
 
@@ -27,9 +29,10 @@ from tripose.data.patches import InputFormat
 from tripose.data.samples import SampleSet
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
-from tripose.metrics.evaluation import evaluate_descriptors
+from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs
 from tripose.metrics.pose import retrieval_metrics, symmetric_angle_error
-from tripose.retrieval.embed import embed
+from tripose.retrieval.aspect import mask_log_aspect
+from tripose.retrieval.embed import embed, embed_rolled
 from tripose.retrieval.match import Matches, RetrievalSettings
 
 #: The rungs, in order.
@@ -102,9 +105,15 @@ def ladder(
     index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
 
-    def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, gt_q: torch.Tensor) -> Matches:
+    def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, gt_q: torch.Tensor,
+             shape: torch.Tensor) -> Matches:
+        # Matched as the run's test matches: its in-plane variants and box-shape gate too
+        # (``shape``: each query's box, log(w/h)).
         f = embed(net, _inputs(fmt, rgb, depth), bf16)
-        ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index)
+        # Rolled from 8-bit colour, as tripose.evaluate rolls the stored crops.
+        rolled = embed_rolled(net, fmt, (rgb * 255).round().to(torch.uint8), depth, mask, retrieval.inplane_tta, bf16)
+        ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index,
+                                  f_rolled=rolled, **gate_inputs(db, shape, retrieval))
         rows[name] = _columns(ev.metrics)
         return ev.matches
 
@@ -117,18 +126,19 @@ def ladder(
     r_depth = torch.from_numpy(r["depth"]).float()
     r_mask = torch.from_numpy(r["mask"])
     r_q = torch.from_numpy(r["q"]).float()
-    rung(RUNGS[1], r_rgb, r_depth, r_q)
+    r_shape = mask_log_aspect(r_mask)  # a render is cut from its silhouette's box
+    rung(RUNGS[1], r_rgb, r_depth, r_mask, r_q, r_shape)
 
     real_rgb, real_depth = test.rgb.float() / 255, test.depth.float()
     on_real = torch.where(r_mask, r_rgb, real_rgb)
-    rung(RUNGS[2], on_real, torch.where(r_mask, r_depth, real_depth), r_q)
+    rung(RUNGS[2], on_real, torch.where(r_mask, r_depth, real_depth), r_mask, r_q, r_shape)
 
     obj_px = r_mask.expand_as(r_rgb)
     ratio = np.array([float(real_rgb[:, c][obj_px[:, c]].sum() / r_rgb[:, c][obj_px[:, c]].sum().clamp(min=1e-6))
                       for c in range(3)])
     dim = (r_rgb * torch.tensor(ratio, dtype=torch.float32).view(1, 3, 1, 1)).clamp(0, 1)
-    rung(RUNGS[3], torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth), r_q)
-    m = rung(RUNGS[4], real_rgb, real_depth, test.q)
+    rung(RUNGS[3], torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth), r_mask, r_q, r_shape)
+    m = rung(RUNGS[4], real_rgb, real_depth, test.mask, test.q, test.box_aspect())
     err = torch.rad2deg(quaternion_angle(m.q.double(), test.q.double()))
     if symmetries is not None:
         err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))

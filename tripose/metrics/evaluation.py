@@ -72,13 +72,13 @@ def evaluate_descriptors(
     return Evaluation(metrics, m, index)
 
 
-def gate_inputs(db, queries, settings: RetrievalSettings) -> dict:
-    """:func:`evaluate_descriptors`' box-shape keywords for two sample sets
-    (:class:`tripose.data.samples.SampleSet`): the queries' and templates' box shapes, and the
-    templates' rolled back for each in-plane variant; nothing when ``settings`` has no gate."""
+def gate_inputs(db, q_aspect: torch.Tensor, settings: RetrievalSettings) -> dict:
+    """:func:`evaluate_descriptors`' box-shape keywords: the queries' (Q,) and the templates' box
+    shapes (``db``: a :class:`tripose.data.samples.SampleSet`), and the templates' rolled back for
+    each in-plane variant; nothing when ``settings`` has no gate."""
     if settings.aspect_tol is None:
         return {}
     from tripose.retrieval.aspect import rolled_mask_log_aspects
 
-    return {"aspect": (queries.box_aspect(), db.box_aspect()),
+    return {"aspect": (q_aspect, db.box_aspect()),
             "rolled_db_aspect": rolled_mask_log_aspects(db.object_mask(), settings.inplane_tta)}
