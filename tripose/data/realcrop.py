@@ -82,7 +82,7 @@ class RealCrops:
         # The box's shape for the retrieval's box-shape gate: the detection box, else the rendered
         # silhouette's bounds; unknown (NaN) without either.
         shape = box if box is not None else (mask_box(silhouette) if silhouette is not None else None)
-        c["aspect"].append(np.float32(np.log(shape[2] / shape[3])) if shape else np.float32(np.nan))
+        c["aspect"].append(np.float32(np.log(shape[2] / shape[3])) if shape is not None else np.float32(np.nan))
         # Measured depth inside the cube somewhere around the centre, not just a depth file.
         c["has_depth"].append(has_depth and bool((middle < 1.0).any()))
 
