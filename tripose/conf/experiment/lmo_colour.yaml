@@ -20,6 +20,9 @@ data:
   root: ${paths.data_dir}/lmo
   crop: box
   real_train_fraction: 0.5
+  # Real crops as half the anchors (data=linemod: 0.3): classification 0.942 -> 0.973 on the real
+  # test crops, acc_20 0.648 -> 0.603 (docs/real-photos.md); p_real=0.3 is the more pose-precise.
+  p_real: 0.5
 patch:
   channels: [rgb]
 trainer:
