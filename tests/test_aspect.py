@@ -6,7 +6,13 @@ import math
 import pytest
 import torch
 
-from tripose.retrieval.aspect import aspect_allowed, box_log_aspect, mask_log_aspect, rolled_mask_log_aspects
+from tripose.retrieval.aspect import (
+    aspect_allowed,
+    box_log_aspect,
+    mask_log_aspect,
+    rolled_mask_log_aspects,
+    rolled_mask_shapes,
+)
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import RetrievalSettings, match
 
@@ -83,6 +89,8 @@ def test_rolled_template_shapes_follow_the_roll():
     quarter, small = rolled_mask_log_aspects(m, [90.0, 15.0])
     assert quarter[0].item() == pytest.approx(-math.log(5), abs=0.05) and abs(quarter[1].item()) < 0.05
     assert math.log(5) - 0.9 < small[0].item() < math.log(5) - 0.2  # leaning: taller box, still wide
+    (_, grow45), = rolled_mask_shapes(m, [45.0])
+    assert grow45[1].item() == pytest.approx(math.sqrt(2), abs=0.1)  # a square's box, rolled 45 deg
     angle = torch.full((2,), 0.3)
     _, _, via_patches, _ = rotate_patches(torch.zeros(2, 3, 33, 33, dtype=torch.uint8), torch.ones(2, 1, 33, 33), m, angle)
     assert torch.equal(roll_masks(m, angle), via_patches)

@@ -172,6 +172,41 @@ def test_the_predictor_matches_as_the_runs_test_did(runs):
     assert int(p.match_inputs(x, boxes=own).neighbours[0, 0]) == wide
 
 
+def test_inplane_variants_recover_a_roll_between_templates(runs):
+    """The object at a template's pose rolled by -15 deg (templates here are 45 deg apart
+    in-plane): matched with +-15 deg variants, the rolled crop is the template itself, so the
+    answer is that pose rolled back, translation included; without them it is 15 deg off (and its
+    distance, from the wrong template's box scale, a few cm)."""
+    from tripose.geometry.quaternion import rotate_pose
+
+    _, rgb, cache = runs
+    plain = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    tta = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "retrieval.inplane_tta=[-15,15]",
+                                             "retrieval.aspect_tol=0.3"])
+    assert tta.inplane_tta == (-15.0, 15.0) and len(tta.db_aspect_rolled) == 2
+    errors = {}
+    for t in (3, 10):
+        q = rotate_pose(plain.db.q[t: t + 1].double(), torch.tensor([np.radians(-15.0)], dtype=torch.float64))[0]
+        from tripose.data.toy import ToyObjects
+        from tripose.geometry.camera import ray_to_axis_rotation
+
+        X = np.array([0.05, -0.03, 0.6])
+        R = ray_to_axis_rotation(X).T @ quaternion_to_matrix(q.numpy())
+        with Renderer(640, 480) as r:
+            r.set_mesh(ToyObjects(2, seed=0).meshes()[int(plain.db.obj[t])])
+            view = r.render(LINEMOD_K, R, X)
+        ys, xs = np.nonzero(view.mask)
+        bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        for name, p in (("plain", plain), ("tta", tta)):
+            out = p.predict(view.rgb, LINEMOD_K, bbox=bbox)
+            assert out.obj == int(plain.db.obj[t])
+            err = np.degrees(quaternion_angle_np(matrix_to_quaternion(np.asarray(out.R)), matrix_to_quaternion(R)))
+            errors.setdefault(name, []).append(err)
+            if name == "tta":  # the right pose gives the right box-to-distance scale too
+                assert np.linalg.norm(np.asarray(out.t) - X) < 0.03, (out.t, X)
+    assert max(errors["tta"]) < 6 and min(errors["plain"]) > 9, errors
+
+
 def test_bad_inputs_name_the_problem(runs):
     rgbd, rgb, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])

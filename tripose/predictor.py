@@ -22,16 +22,17 @@ import numpy as np
 import torch
 from torch import nn
 
+from tripose.augment.inplane import rotate_patches
 from tripose.data.crop import box_window, check_crop, cut_box
 from tripose.data.patches import InputFormat, extract
 from tripose.data.samples import SampleSet
 from tripose.data.view import View
 from tripose.geometry.camera import ray_to_axis_rotation, translation_from_template
-from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix
-from tripose.retrieval.aspect import box_log_aspect
+from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix, rotate_pose
+from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
-from tripose.retrieval.match import Matches, match
+from tripose.retrieval.match import Matches, match, merge_rolled
 
 
 @dataclass
@@ -99,6 +100,9 @@ class Predictor:
         vote: the top-k vote for the object (``retrieval.vote``).
         aspect_tol: the box-shape gate (``retrieval.aspect_tol``): with a detection box, templates
             whose silhouette box's ``log(w/h)`` differs by more are not candidates; None: off.
+        inplane_tta: in-plane test variants, degrees (``retrieval.inplane_tta``; box crops): each
+            box's crop is also matched rolled by these angles and the most confident variant
+            answers, its rotation and the template's centre offset rolled back.
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
@@ -107,7 +111,7 @@ class Predictor:
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
-        aspect_tol: float | None = None,
+        aspect_tol: float | None = None, inplane_tta: Sequence[float] = (),
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -118,6 +122,12 @@ class Predictor:
         self.crop, self.box_scale, self.vote = crop, float(box_scale), vote
         self.aspect_tol = None if aspect_tol is None else float(aspect_tol)
         self.db_aspect = db.box_aspect() if aspect_tol is not None else None
+        self.inplane_tta = tuple(float(a) for a in inplane_tta)
+        # Per variant, the templates' boxes rolled back by its angle (what the detector saw): their
+        # shapes for the gate, their sizes for the distance (a box crop is scaled by the box).
+        rolled = rolled_mask_shapes(db.object_mask(), self.inplane_tta)
+        self.db_aspect_rolled = [a if aspect_tol is not None else None for a, _ in rolled]
+        self.db_scale_rolled = [g for _, g in rolled]
         self.device = resolve_device(device)
         self.net, self.fmt, self.db, self.names, self.size = net.eval().to(self.device), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
@@ -140,8 +150,8 @@ class Predictor:
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders).
 
         Detections are matched as the run's test was (its ``retrieval`` group: ``k``, ``refine``,
-        ``vote``, ``aspect_tol``); ``k`` and ``refine`` given here replace the run's (``k`` is at
-        least 5 by default, for the alternatives).
+        ``vote``, ``aspect_tol``, ``inplane_tta``); ``k`` and ``refine`` given here replace the
+        run's (``k`` is at least 5 by default, for the alternatives).
 
         A run trained with ``members=K`` brings its members; ``ensemble``: other trained runs (e.g.
         other seeds) whose best checkpoints' descriptors join too
@@ -167,19 +177,23 @@ class Predictor:
         tol = r.get("aspect_tol")
         return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
-                   vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol))
+                   vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
+                   inplane_tta=tuple(r.get("inplane_tta") or ()))
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
         """(B, C, S, S) network inputs -> (B, D) descriptors."""
         return embed(self.net, [x[i: i + 512] for i in range(0, len(x), 512)], self.bf16)
 
-    def match_inputs(self, x: torch.Tensor, k: int | None = None, boxes: Sequence[Sequence[float]] | None = None) -> Matches:
+    def match_inputs(self, x: torch.Tensor, k: int | None = None, boxes: Sequence[Sequence[float]] | None = None,
+                     db_aspect: torch.Tensor | None = None) -> Matches:
         """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame. ``boxes``:
-        the B detection boxes [x, y, w, h], for the box-shape gate (``aspect_tol``)."""
+        the B detection boxes [x, y, w, h], for the box-shape gate (``aspect_tol``), against the
+        templates' shapes (``db_aspect``: rolled ones for a rolled variant; default their own)."""
         gate = None
         if self.aspect_tol is not None and boxes is not None:
-            gate = (box_log_aspect(boxes).repeat_interleave(len(x) // len(boxes)), self.db_aspect)
+            shapes = self.db_aspect if db_aspect is None else db_aspect
+            gate = (box_log_aspect(boxes).repeat_interleave(len(x) // len(boxes)), shapes)
         return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote,
                      aspect=gate, aspect_tol=self.aspect_tol)
 
@@ -360,23 +374,52 @@ class Predictor:
             cuts = [cut_box(view, b, max(z, self.cube), self.cube, self.size, self.box_scale) for b, z in zip(boxes, zs)]
             rgb = torch.from_numpy(np.stack([c.patch.rgb for c in cuts]))
             d = torch.from_numpy(np.stack([c.patch.depth for c in cuts]))
-            m = self.match_inputs(self.fmt(rgb, d), boxes=boxes)
+            m, roll, grow = self._match_variants(rgb, d, torch.from_numpy(np.stack([c.patch.mask for c in cuts])), boxes)
             for i, cut in enumerate(cuts):
                 best = int(m.best[i])
-                X = translation_from_template(cut.Rc, cut.focal, self.db.centre[best].double().numpy(),
-                                              float(self.db.focal[best]))
+                # A rolled variant's template shows the object rolled by its angle: its centre
+                # offset turns back with the rotation, and the crop, scaled by the rolled-back
+                # box, shows the object smaller than the template does by that box's growth.
+                c, s = np.cos(-roll[i]), np.sin(-roll[i])
+                cx, cy, cz = self.db.centre[best].double().numpy()
+                centre = np.array([c * cx - s * cy, s * cx + c * cy, cz])
+                focal = float(self.db.focal[best]) / float(grow[i][best]) if roll[i] else float(self.db.focal[best])
+                X = translation_from_template(cut.Rc, cut.focal, centre, focal)
                 if answers[i] is None or float(m.distance[i]) < answers[i][0]:
-                    answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X)
+                    answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X, float(roll[i]))
                 zs[i] = float(np.linalg.norm(X))
-        return [self._prediction(m, Rc, X) for _, m, Rc, X in answers]
+        return [self._prediction(m, Rc, X, a) for _, m, Rc, X, a in answers]
 
-    def _prediction(self, m: Matches, Rc: np.ndarray, X: np.ndarray) -> Prediction:
+    def _match_variants(self, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor,
+                        boxes: list[list[float]]) -> tuple[Matches, np.ndarray, list[torch.Tensor | None]]:
+        """The crops' matches, most confident of the plain and the rolled variants (rotations
+        rolled back); (B,) the winning roll per crop, radians (0: the plain crop); and per crop
+        the (N,) growth of the templates' boxes rolled back by it (None for the plain crop)."""
+        m = self.match_inputs(self.fmt(rgb, depth), boxes=boxes)
+        if not self.inplane_tta:
+            return m, np.zeros(len(rgb)), [None] * len(rgb)
+        variants = []
+        for deg, shapes in zip(self.inplane_tta, self.db_aspect_rolled):
+            a = float(np.radians(deg))
+            r, d, _, _ = rotate_patches(rgb, depth, mask, torch.full((len(rgb),), a))
+            variants.append((a, self.match_inputs(self.fmt(r, d), boxes=boxes, db_aspect=shapes)))
+        # merge_rolled keeps the first of equal distances, as argmin does.
+        win = torch.stack([m.distance] + [v.distance for _, v in variants]).argmin(0).tolist()
+        roll = np.array([0.0] + [a for a, _ in variants])[win]
+        grow = [None if w == 0 else self.db_scale_rolled[w - 1] for w in win]
+        return merge_rolled(m, variants), roll, grow
+
+    def _prediction(self, m: Matches, Rc: np.ndarray, X: np.ndarray, roll: float = 0.0) -> Prediction:
         obj = int(m.obj[0])
         neighbours = m.neighbours[0].tolist()
         # From 0: a vote may have passed over the nearest; the answer's own template is not repeated.
         alt = [j for j, t in enumerate(neighbours) if t >= 0 and t != int(m.best[0])]
-        # The answer's and the alternatives' rotations turned back from the patch camera, in one go.
-        qs = torch.cat([m.q[:1], self.db.q[[neighbours[j] for j in alt]]]).double().numpy()
+        # The answer's and the alternatives' rotations turned back from the patch camera, in one
+        # go (the alternatives of a rolled variant rolled back first, as its answer was).
+        alt_q = self.db.q[[neighbours[j] for j in alt]]
+        if roll and len(alt):
+            alt_q = rotate_pose(alt_q, torch.full((len(alt),), -roll, dtype=alt_q.dtype))
+        qs = torch.cat([m.q[:1], alt_q.to(m.q.dtype)]).double().numpy()
         Rs = np.einsum("ji,njk->nik", Rc, quaternion_to_matrix(qs))  # Rc^T R per row
         quats = matrix_to_quaternion(Rs).tolist()
         objs = self.db.obj[[neighbours[j] for j in alt]].tolist()

@@ -26,10 +26,10 @@ def box_log_aspect(boxes: torch.Tensor | Sequence[Sequence[float]]) -> torch.Ten
     return torch.log(b[:, 2] / b[:, 3]).float()
 
 
-def mask_log_aspect(mask: torch.Tensor) -> torch.Tensor:
-    """``log(w / h)`` of each mask's pixel bounds (first to last column and row it touches, as
-    :func:`tripose.data.crop.mask_box`): (N, 1, S, S) or (N, S, S) bool -> (N,) float32. An empty
-    mask counts as square (0): it holds no evidence either way."""
+def mask_sides(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Width and height of each mask's pixel bounds (first to last column and row it touches, as
+    :func:`tripose.data.crop.mask_box`): (N, 1, S, S) or (N, S, S) bool -> two (N,) float32, 0
+    for an empty mask."""
     m = mask.reshape(len(mask), *mask.shape[-2:]).bool()
 
     def extent(occupied: torch.Tensor) -> torch.Tensor:  # (N, L) -> (N,) last - first + 1, 0 if empty
@@ -38,31 +38,47 @@ def mask_log_aspect(mask: torch.Tensor) -> torch.Tensor:
         last = torch.where(occupied, at, -1).amax(1)
         return (last - first + 1).clamp(min=0).float()
 
-    w, h = extent(m.any(-2)), extent(m.any(-1))
+    return extent(m.any(-2)), extent(m.any(-1))
+
+
+def mask_log_aspect(mask: torch.Tensor) -> torch.Tensor:
+    """``log(w / h)`` of each mask's pixel bounds (:func:`mask_sides`): (N, 1, S, S) or (N, S, S)
+    bool -> (N,) float32. An empty mask counts as square (0): it holds no evidence either way."""
+    w, h = mask_sides(mask)
     empty = (w == 0) | (h == 0)
     return torch.where(empty, torch.zeros_like(w), torch.log(w.clamp(min=1) / h.clamp(min=1)))
 
 
-def rolled_mask_log_aspects(mask: torch.Tensor, degrees: Sequence[float], chunk: int = 2048) -> list[torch.Tensor]:
-    """Per in-plane test variant (a query rolled by ``a`` degrees), the templates' ``log(w/h)``
-    as the detection would see them: their silhouettes rolled back by ``-a``. A rolled query that
-    matches a template shows the object at the template's pose rolled by ``-a`` in the frame the
-    box was drawn in, so that is the outline whose box the detection box is.
+def rolled_mask_shapes(mask: torch.Tensor, degrees: Sequence[float],
+                       chunk: int = 2048) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Per in-plane test variant (a query rolled by ``a`` degrees), the templates' silhouettes as
+    the detection saw them: rolled back by ``-a``. A rolled query that matches a template shows the
+    object at the template's pose rolled by ``-a`` in the frame the box was drawn in.
 
     Args:
         mask: (N, 1, S, S) bool template silhouettes; degrees: the variants' rolls.
 
     Returns:
-        one (N,) float32 per roll.
+        per roll, ((N,) ``log(w/h)`` of the rolled-back silhouette's box, (N,) its larger side over
+        the template's own larger side: a box crop is scaled by the larger side, so a rolled
+        query shows the template's object this many times smaller than the template does).
     """
     from tripose.augment.inplane import roll_masks
 
+    w0, h0 = mask_sides(mask)
+    own = torch.maximum(w0, h0).clamp(min=1)
     out = []
     for deg in degrees:
-        parts = [mask_log_aspect(roll_masks(m, torch.full((len(m),), -math.radians(float(deg)))))
-                 for m in mask.split(chunk)]
-        out.append(torch.cat(parts) if parts else torch.zeros(0))
+        rolled = torch.cat([roll_masks(m, torch.full((len(m),), -math.radians(float(deg)))) for m in mask.split(chunk)]) \
+            if len(mask) else mask
+        w, h = mask_sides(rolled)
+        out.append((mask_log_aspect(rolled), torch.where(own > 1, torch.maximum(w, h).clamp(min=1) / own, torch.ones_like(own))))
     return out
+
+
+def rolled_mask_log_aspects(mask: torch.Tensor, degrees: Sequence[float]) -> list[torch.Tensor]:
+    """Per in-plane variant, the templates' ``log(w/h)`` rolled back (:func:`rolled_mask_shapes`)."""
+    return [a for a, _ in rolled_mask_shapes(mask, degrees)]
 
 
 def aspect_allowed(q_aspect: torch.Tensor, db_aspect: torch.Tensor, neighbours: torch.Tensor, tol: float) -> torch.Tensor:

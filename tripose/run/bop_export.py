@@ -42,7 +42,8 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
-                  device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"))
+                  device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),
+                  inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()))
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
     targets: dict[tuple[int, int], list[int]] = {}
