@@ -7,8 +7,9 @@ box crops, 8 objects x 623 templates = 4,984, bf16 autocast as the CPU trainer r
 is untrained and the templates are random patches (the time does not depend on the weights or on
 what the templates show). Two figures: each detection alone (one ``predict`` call per box) and a
 frame's detections in one call, per detection; both again as ``+experiment=lmo_colour`` matches:
-two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refine vote`` and the
-box-shape gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10).
+two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refine vote``, the
+in-plane variants (each crop also rolled by +-7.5 deg: three network passes) and the box-shape
+gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10).
 
 ``python -m bench.detection_real``
 """
@@ -59,9 +60,9 @@ def main(max_frames: int = 100) -> dict:
     images = {key: src.read_frame(*key) for key in frames}  # I/O is not the Predictor's time
     out = {"frames": len(frames), "templates": len(db)}
     # One network matched 1-NN (k=5 answers), and the preset: two seeds' networks side by side
-    # (members=2), k=10 refine vote, the box-shape gate.
+    # (members=2), k=10 refine vote, the in-plane variants, the box-shape gate.
     plain = {"k": 5}
-    preset = {"k": 10, "refine": True, "vote": True, "aspect_tol": 0.26}
+    preset = {"k": 10, "refine": True, "vote": True, "aspect_tol": 0.26, "inplane_tta": (-7.5, 7.5)}
     for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset)):
         nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
         net = nets[0] if members == 1 else DescriptorEnsemble(nets)
@@ -104,7 +105,7 @@ def report(r: dict) -> str:
         f"| a frame's detections in one call, per detection | {r['frame_batched_median_ms']:.2f} | "
         f"{r['frame_batched_p90_ms']:.2f} | - | - |",
     ] + ([
-        f"| the preset's matching (two networks, k=10 refine vote, box-shape gate), one detection per call | "
+        f"| the preset's matching (two networks, k=10 refine vote, +-7.5 deg variants, box-shape gate), one detection per call | "
         f"{r['ensemble2_one_median_ms']:.2f} | "
         f"{r['ensemble2_one_p90_ms']:.2f} | - | - |",
         f"| the preset's matching, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
