@@ -30,7 +30,7 @@ def record(run_dir: Path, wall_s: float, commit: str, note: str = "") -> dict:
     # A members=K run trains its other networks after the first: their time is fit time too.
     fit = m["time/fit_s"] + m.get("time/members_s", 0.0)
     out = {"commit": commit, "wall_s": wall_s, "prepare_s": m["time/prepare_s"], "fit_s": fit,
-           "epochs": m["train/epochs"], "note": note, **{k: m[k] for k in KEYS}}
+           "epochs": m["train/epochs"], "networks": m.get("eval/networks", 1.0), "note": note, **{k: m[k] for k in KEYS}}
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     tmp = RESULT.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=2))
@@ -51,10 +51,16 @@ def report(r: dict) -> str:
         "|---|---|---|---|---|---|---|---|---|",
         f"| baseline (issue 17: the README recipe, 150 epochs) | {BASELINE['wall_s'] / 60:.0f} min | {BASELINE['prepare_s']} s | "
         f"{BASELINE['fit_s']:,} s | - | - | - | - | - |",
-        f"| `+experiment=lmo_colour` ({r['epochs']:.0f} epochs) | {minutes:.1f} min | {r['prepare_s']:.0f} s | {r['fit_s']:,.0f} s | "
+        f"| `+experiment=lmo_colour` ({_schedule(r)}) | {minutes:.1f} min | {r['prepare_s']:.0f} s | {r['fit_s']:,.0f} s | "
         f"{r['test/classification']:.3f} | {r['test/acc_20']:.3f} | {r['test/acc_20_all']:.3f} | {r['test/acc_40']:.3f} | "
         f"{r['test/mean_angle_err']:.1f} |",
     ] + ([f"\n{r['note']}"] if r.get("note") else []))
+
+
+def _schedule(r: dict) -> str:
+    """``150 epochs``, or ``2 networks x 80 epochs`` for a ``members=K`` run."""
+    n = int(r.get("networks", 1))
+    return f"{r['epochs']:.0f} epochs" if n == 1 else f"{n} networks x {r['epochs']:.0f} epochs"
 
 
 def section() -> str:

@@ -30,6 +30,7 @@ def test_lmo_recipe_section_gives_the_verdict_against_30_minutes():
     text = lmo_recipe.report(r)
     assert "**NOT met**" in text and "48.3 min" in text and "| 0.900 | 0.500 | 0.450 |" in text
     assert "**met**" in lmo_recipe.report({**r, "wall_s": 1700.0})
+    assert "(150 epochs)" in text and "(2 networks x 80 epochs)" in lmo_recipe.report({**r, "epochs": 80.0, "networks": 2.0})
 
 
 def test_lmo_batch_bench_times_the_presets_stages():
