@@ -94,3 +94,13 @@ def test_rolled_template_shapes_follow_the_roll():
     angle = torch.full((2,), 0.3)
     _, _, via_patches, _ = rotate_patches(torch.zeros(2, 3, 33, 33, dtype=torch.uint8), torch.ones(2, 1, 33, 33), m, angle)
     assert torch.equal(roll_masks(m, angle), via_patches)
+
+
+def test_the_tolerance_is_a_quantile_of_the_shape_differences():
+    from tripose.retrieval.aspect import aspect_tolerance
+
+    box = torch.linspace(0, 1, 101)
+    assert aspect_tolerance(box, torch.zeros(101), 0.99) == pytest.approx(0.99)
+    assert aspect_tolerance(-box, torch.zeros(101), 0.5) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="as many template shapes as crops"):
+        aspect_tolerance(box, torch.zeros(3))

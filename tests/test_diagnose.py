@@ -50,6 +50,14 @@ def test_diagnose_writes_the_ladder(colour_run, tmp_path):
     assert all(0.8 < r < 1.25 for r in result["ratio"]), result["ratio"]
     md = (tmp_path / "d" / "ladder.md").read_text()
     assert "| grid oracle |" in md and "| real crops |" in md
+    # The box-shape gate's tolerance for this data comes from the split's training crops alone:
+    # none here (real_train_fraction=0); with half of them trained, their spread.
+    assert "aspect_tol_train_p99" not in result and "Box-shape gate" not in md
+    out = _diagnose([f"run_dir={run}", f"out={tmp_path / 'half'}", f"paths.cache_dir={cache}", "data.real_train_fraction=0.5"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    half = json.loads((tmp_path / "half" / "ladder.json").read_text())
+    assert half["n"] < 6 and 0 <= half["aspect_tol_train_p99"] < 1  # the other crops trained
+    assert f"the {6 - half['n']} real training crops' boxes differ" in (tmp_path / "half" / "ladder.md").read_text()
     assert (tmp_path / "d" / "worst_real_crops.png").stat().st_size > 1000
 
 

@@ -27,6 +27,8 @@ from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
+from tripose.data.triplets import nearest_templates
+from tripose.retrieval.aspect import aspect_tolerance
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
 from tripose.run.folders import cpu_bf16, load_ensemble, open_run, parse_run_args, run_cli
@@ -91,6 +93,15 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
           f"B {lad.ratio[2]:.2f}.\n")
     result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(),
               "rows": [{"input": k, **v} for k, v in lad.rows.items()], "time_s": time.perf_counter() - t0}
+    train = dm.real_train_crops
+    if train is not None and len(train):
+        # What retrieval.aspect_tol should be on this data: geometry of the training crops alone.
+        near = nearest_templates(train.obj, train.q, db.obj, db.q, k=1)[:, 0]
+        tol = aspect_tolerance(train.box_aspect(), db.box_aspect()[near])
+        result["aspect_tol_train_p99"] = tol
+        md += (f"Box-shape gate: the {len(train)} real training crops' boxes differ from their GT-nearest templates' "
+               f"by {tol:.3f} in |log(w/h)| at the 99th percentile (a retrieval.aspect_tol for this data; "
+               f"the run's: {r.get('aspect_tol')}).\n")
     out_dir.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out_dir / "ladder.md", md)
     write_json_atomic(out_dir / "ladder.json", result)

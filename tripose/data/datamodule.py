@@ -259,6 +259,7 @@ class TriposeDataModule(L.LightningDataModule):
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
         self.real_test_info: dict | None = None
+        self.real_train_crops: SampleSet | None = None  # the real crops the split gave S_train
         self.symmetries: list[torch.Tensor] | None = None
         self.cache_hits: dict[str, bool] = {}
         self._sampler: TripletSampler | None = None
@@ -339,6 +340,7 @@ class TriposeDataModule(L.LightningDataModule):
             self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr), *extra])
         self.sets["test"] = real.subset(te)
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
+        self.real_train_crops = real.subset(tr)  # the split's training half (tripose-diagnose reads it)
 
     def embed(self, net: torch.nn.Module, name: str, bf16: bool = False) -> torch.Tensor:
         """(N, D) descriptors of the prepared set ``name`` (``db``, ``test``, ...) by ``net``, in

@@ -95,3 +95,13 @@ def aspect_allowed(q_aspect: torch.Tensor, db_aspect: torch.Tensor, neighbours: 
     valid = neighbours >= 0
     d = (db_aspect[neighbours.clamp(min=0)] - q_aspect[:, None]).abs()
     return valid & (d <= tol)
+
+
+def aspect_tolerance(box_aspect: torch.Tensor, template_aspect: torch.Tensor, quantile: float = 0.99) -> float:
+    """The box-shape gate's tolerance from crops with known poses (e.g. the real training crops):
+    the ``quantile`` of ``|log(w/h)|`` differences between each crop's box and the template
+    nearest its GT pose (both (M,)), what occlusion and the grid's spacing leave between them."""
+    if len(box_aspect) == 0 or len(box_aspect) != len(template_aspect):
+        raise ValueError(f"aspect_tolerance needs as many template shapes as crops (>= 1), got "
+                         f"{len(template_aspect)} for {len(box_aspect)}")
+    return float(torch.quantile((box_aspect - template_aspect).abs().double(), quantile))
