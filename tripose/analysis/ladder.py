@@ -29,7 +29,7 @@ from tripose.data.patches import InputFormat
 from tripose.data.samples import SampleSet
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
-from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs
+from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs, template_shapes
 from tripose.metrics.pose import retrieval_metrics, symmetric_angle_error
 from tripose.retrieval.aspect import mask_log_aspect
 from tripose.retrieval.embed import embed, embed_rolled
@@ -104,6 +104,7 @@ def ladder(
     """
     index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
+    shapes = template_shapes(db, retrieval)  # the gate's template side, the same for every rung
 
     def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, gt_q: torch.Tensor,
              shape: torch.Tensor) -> Matches:
@@ -113,7 +114,7 @@ def ladder(
         # Rolled from 8-bit colour, as tripose.evaluate rolls the stored crops.
         rolled = embed_rolled(net, fmt, (rgb * 255).round().to(torch.uint8), depth, mask, retrieval.inplane_tta, bf16)
         ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index,
-                                  f_rolled=rolled, **gate_inputs(db, shape, retrieval))
+                                  f_rolled=rolled, **gate_inputs(shapes, shape))
         rows[name] = _columns(ev.metrics)
         return ev.matches
 

@@ -72,13 +72,20 @@ def evaluate_descriptors(
     return Evaluation(metrics, m, index)
 
 
-def gate_inputs(db, q_aspect: torch.Tensor, settings: RetrievalSettings) -> dict:
-    """:func:`evaluate_descriptors`' box-shape keywords: the queries' (Q,) and the templates' box
-    shapes (``db``: a :class:`tripose.data.samples.SampleSet`), and the templates' rolled back for
-    each in-plane variant; nothing when ``settings`` has no gate."""
+def template_shapes(db, settings: RetrievalSettings) -> tuple[torch.Tensor, list[torch.Tensor]] | None:
+    """The templates' side of the box-shape gate, computed once per template set: (N,) their box
+    shapes and, per in-plane variant of ``settings``, (N,) those shapes rolled back by its angle
+    (``db``: a :class:`tripose.data.samples.SampleSet`); None when ``settings`` has no gate."""
     if settings.aspect_tol is None:
-        return {}
+        return None
     from tripose.retrieval.aspect import rolled_mask_log_aspects
 
-    return {"aspect": (q_aspect, db.box_aspect()),
-            "rolled_db_aspect": rolled_mask_log_aspects(db.object_mask(), settings.inplane_tta)}
+    return db.box_aspect(), rolled_mask_log_aspects(db.object_mask(), settings.inplane_tta)
+
+
+def gate_inputs(shapes: tuple[torch.Tensor, list[torch.Tensor]] | None, q_aspect: torch.Tensor) -> dict:
+    """:func:`evaluate_descriptors`' box-shape keywords from :func:`template_shapes` and the
+    queries' (Q,) box shapes; nothing without a gate."""
+    if shapes is None:
+        return {}
+    return {"aspect": (q_aspect, shapes[0]), "rolled_db_aspect": shapes[1]}

@@ -65,6 +65,8 @@ def rolled_mask_shapes(mask: torch.Tensor, degrees: Sequence[float],
     """
     from tripose.augment.inplane import roll_masks
 
+    if not degrees:  # no variants: nothing to measure (the Predictor asks at start-up)
+        return []
     w0, h0 = mask_sides(mask)
     own = torch.maximum(w0, h0).clamp(min=1)
     out = []
