@@ -6,6 +6,7 @@ defaults:
   - noise: fractal
   - augment: default
   - lighting: fixed
+  - scenes: none
   - model: wohlhart
   - loss: dynamic
   - optimizer: adam

@@ -22,6 +22,8 @@ from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
 from tripose.data.real_split import split_real
 from tripose.data.samples import EvalSpec, PatchSpec, SampleSet, ViewSpec
+from tripose.data.scene_layout import SceneSpec
+from tripose.data.scene_set import build_scenes
 from tripose.data.sets import build_real, build_sets, summary
 from tripose.data.source import KnowsSymmetries, RealFrames
 from tripose.data.streams import reseed
@@ -69,7 +71,7 @@ class TripletBatches(IterableDataset):
         if occlusion is not None:
             # The occluders' silhouettes: up to 4096 rendered training views (a fixed, seeded pick),
             # painted with their own colours or the real crops' clutter.
-            rendered = (~train.real).nonzero().squeeze(1)
+            rendered = (~train.own_surroundings).nonzero().squeeze(1)
             pick = rendered[torch.randperm(len(rendered), generator=torch.Generator().manual_seed(0))[:4096]]
             self._occluders = (train.rgb[pick].contiguous(), train.depth[pick], train.mask[pick])
             self._clutter = train.rgb[real_idx].contiguous() if len(real_idx) else None
@@ -121,8 +123,8 @@ class TripletBatches(IterableDataset):
         # uint8 (the roll moves a quarter of the bytes), (B, 3, S, S) stored channels-last.
         rgb_a = torch.index_select(self._rgb_hwc, 0, a).permute(0, 3, 1, 2)
         depth_a, mask_a = torch.index_select(tr.depth, 0, a).float(), torch.index_select(tr.mask, 0, a)
-        rendered = ~tr.real[a]
-        filled = rendered  # anchors whose surroundings are drawn, not a photo's
+        rendered = ~tr.own_surroundings[a]
+        filled = rendered  # anchors whose surroundings are drawn, not a photo's or a scene's
         if self.p_real_swap > 0:
             swap = tr.real[a] if self.p_real_swap >= 1 else tr.real[a] & (torch.rand(len(a), generator=g) < self.p_real_swap)
             rows = swap.nonzero().squeeze(1)
@@ -222,6 +224,8 @@ class TriposeDataModule(L.LightningDataModule):
             (``tripose.train`` sets it from ``trainer.precision``), else float32.
         lighting: sampled lights of the rendered sets (config group ``lighting``), or None.
         occlusion: occluders pasted over rendered anchors (``augment.occlusion``), or None.
+        scenes: rendered cluttered scene crops that join S_train (config group ``scenes``,
+            drawn as anchors with ``scenes.p``), or None.
     """
 
     def __init__(
@@ -244,8 +248,10 @@ class TriposeDataModule(L.LightningDataModule):
         lighting: LightSpec | None = None,
         occlusion: Occlusion | None = None,
         real_train_source=None,
+        scenes: SceneSpec | None = None,
     ) -> None:
         super().__init__()
+        self.scenes = scenes
         self.lighting, self.occlusion = lighting, occlusion
         # Real frames of another split (BOP's train / train_pbr) whose crops all join S_train.
         self.real_train_source = real_train_source
@@ -294,12 +300,17 @@ class TriposeDataModule(L.LightningDataModule):
         names = ("db",) if eval_only else ("db", "train", "val")
         if not has_real and stage != "predict":
             names += ("test",)
+        meshes = self.objects.meshes()
         self.sets, self.cache_hits = build_sets(
-            self.objects.meshes(), self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
+            meshes, self.objects.key(), self.views, self.patch, self.val_spec, self.test_spec,
             self.cache_dir, names, self.render_workers, self.lighting,
         )
         if has_real:
             self._add_real()
+        if not eval_only and self.scenes is not None and self.scenes.per_object > 0:
+            arrays, self.cache_hits["scenes"] = build_scenes(
+                meshes, self.objects.key(), self.views, self.patch, self.scenes, self.cache_dir)
+            self.sets["train"] = SampleSet.cat([self.sets["train"], SampleSet.from_arrays(arrays, scene=True)])
         if isinstance(self.objects, KnowsSymmetries):
             self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]
         log.info("sets\n" + summary(self.sets, self.names, self.cache_hits))
@@ -311,7 +322,8 @@ class TriposeDataModule(L.LightningDataModule):
         tr = self.sets["train"] = replace(tr, rgb=tr.rgb.contiguous(memory_format=torch.channels_last))
         sp = self.sampling
         self._sampler = TripletSampler(
-            tr.obj, tr.q, db.obj, db.q, sp.p_same_object, sp.near_k, sp.p_near, self.seed, tr.real, sp.p_real
+            tr.obj, tr.q, db.obj, db.q, sp.p_same_object, sp.near_k, sp.p_near, self.seed, tr.real, sp.p_real,
+            tr.scene, sp.p_scene,
         )
 
     def _add_real(self) -> None:

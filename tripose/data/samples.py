@@ -91,6 +91,8 @@ class SampleSet:
             (``data.p_real_swap``); :meth:`object_mask` falls back to ``mask``.
         aspect: optional (N,) float32 ``log(w / h)`` of each crop's detection box (BOP's real
             crops: the box a detector would give); :meth:`box_aspect` falls back to the object mask's.
+        scene: (N,) bool, rendered scene crops (:mod:`tripose.data.scene_set`): like real crops,
+            they bring their own surroundings (``mask`` covers them, ``silhouette`` is the object).
     """
 
     rgb: torch.Tensor
@@ -103,21 +105,32 @@ class SampleSet:
     focal: torch.Tensor | None = None
     silhouette: torch.Tensor | None = None
     aspect: torch.Tensor | None = None
+    scene: torch.Tensor | None = None
 
-    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal", "silhouette", "aspect")
+    FIELDS = ("rgb", "depth", "mask", "obj", "q", "real", "centre", "focal", "silhouette", "aspect", "scene")
 
     def __post_init__(self) -> None:
         if self.real is None:
             self.real = torch.zeros(len(self.obj), dtype=torch.bool)
+        if self.scene is None:
+            self.scene = torch.zeros(len(self.obj), dtype=torch.bool)
 
     def __len__(self) -> int:
         return len(self.obj)
 
     @classmethod
-    def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False) -> SampleSet:
+    def from_arrays(cls, a: dict[str, np.ndarray], real: bool = False, scene: bool = False) -> SampleSet:
         t = {k: torch.from_numpy(a[k]) for k in ("rgb", "depth", "mask", "obj", "q")}
         extra = {k: torch.from_numpy(a[k]) for k in ("centre", "focal", "silhouette", "aspect") if k in a}
-        return cls(**t, real=torch.full((len(t["obj"]),), real, dtype=torch.bool), **extra)
+        n = len(t["obj"])
+        return cls(**t, real=torch.full((n,), real, dtype=torch.bool), scene=torch.full((n,), scene, dtype=torch.bool),
+                   **extra)
+
+    @property
+    def own_surroundings(self) -> torch.Tensor:
+        """(N,) bool: samples that bring their surroundings (photos, scene crops): training pastes
+        no clutter or occluder on them, and a background fill covers only what ``mask`` leaves."""
+        return self.real | self.scene
 
     def subset(self, idx: torch.Tensor) -> SampleSet:
         """The samples at ``idx`` (a (K,) index or (N,) bool tensor)."""

@@ -275,5 +275,8 @@ def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bo
         n_real = int(s.real.sum())
         if n_real:
             src += f"  {n_real} real"
+        n_scene = int(s.scene.sum())
+        if n_scene:
+            src += f"  {n_scene} scene crops" + ("  (cache)" if hits and hits.get("scenes") else "")
         rows.append(f"{k:<6} {len(s):>6}  " + " ".join(f"{c:>10}" for c in s.counts(len(names))) + src)
     return "\n".join(rows)

@@ -27,6 +27,8 @@ class SamplingSpec:
         p_real_swap: probability that a real anchor with a silhouette (BOP's crops) loses its
             photo's surroundings: they are filled as a rendered anchor's are (noise, real
             clutter, occluders), so that the scene around an object cannot stand in for it.
+        p_scene: probability that an anchor is a rendered scene crop (``scenes.p``,
+            :mod:`tripose.data.scene_set`); drawn besides ``p_real``, the rest are renders on black.
     """
 
     batch_size: int = 100
@@ -38,6 +40,7 @@ class SamplingSpec:
     p_real: float | None = None
     p_real_background: float = 0.0
     p_real_swap: float = 0.0
+    p_scene: float = 0.0
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> SamplingSpec:
@@ -109,6 +112,8 @@ class TripletSampler:
         p_real: with ``real``, the probability that an anchor is a real sample (None: anchors
             uniform over all of S_train, where a few hundred photos among thousands of renders
             would hardly ever be drawn).
+        scene: optional (N,) bool, which training samples are rendered scene crops.
+        p_scene: with ``scene``, the probability that an anchor is one of them.
     """
 
     def __init__(
@@ -123,6 +128,8 @@ class TripletSampler:
         seed: int = 0,
         real: torch.Tensor | None = None,
         p_real: float | None = None,
+        scene: torch.Tensor | None = None,
+        p_scene: float = 0.0,
     ) -> None:
         if not 0.0 <= p_same_object <= 1.0:
             raise ValueError(f"data.p_same_object must be in [0, 1], got {p_same_object}")
@@ -139,7 +146,17 @@ class TripletSampler:
             raise ValueError(f"data.p_real must be in [0, 1] or null, got {p_real}")
         self.p_real = p_real
         self._real_idx = self._synth_idx = None
-        if p_real is not None and real is not None and real.any() and (~real).any():
+        if not 0.0 <= p_scene <= 1.0 or p_scene + (p_real or 0.0) > 1.0:
+            raise ValueError(f"scenes.p must be in [0, 1 - data.p_real], got {p_scene} (data.p_real={p_real})")
+        self._scene_idx = None
+        if p_scene > 0 and scene is not None and scene.any():
+            # Three pools: real crops (p_real), scene crops (p_scene), renders on black (the rest).
+            real = torch.zeros_like(scene) if real is None else real
+            self.p_real = 0.0 if p_real is None else p_real
+            self.p_scene = p_scene
+            self._real_idx, self._scene_idx = real.nonzero().squeeze(1), scene.nonzero().squeeze(1)
+            self._synth_idx = (~real & ~scene).nonzero().squeeze(1)
+        elif p_real is not None and real is not None and real.any() and (~real).any():
             self._real_idx, self._synth_idx = real.nonzero().squeeze(1), (~real).nonzero().squeeze(1)
         # Templates grouped by object, for drawing pushers with plain tensor ops.
         self._order = torch.argsort(db_obj, stable=True)
@@ -167,6 +184,15 @@ class TripletSampler:
         # repeats differ anyway (their own pushers, background fill, in-plane roll, colour
         # jitter), and a batch keeps the size the optimiser's settings were chosen for.
         g = self.generator
+        if self._scene_idx is not None:
+            u = torch.rand(batch, generator=g)
+            s = self._synth_idx[torch.randint(len(self._synth_idx), (batch,), generator=g)]
+            c = self._scene_idx[torch.randint(len(self._scene_idx), (batch,), generator=g)]
+            out = torch.where(u < self.p_real + self.p_scene, c, s)
+            if len(self._real_idx):
+                r = self._real_idx[torch.randint(len(self._real_idx), (batch,), generator=g)]
+                out = torch.where(u < self.p_real, r, out)
+            return out
         if self._real_idx is None:
             return torch.randint(len(self.train_obj), (batch,), generator=g)
         use_real = torch.rand(batch, generator=g) < self.p_real

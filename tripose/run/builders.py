@@ -3,10 +3,12 @@ the trainer. Every entry point (train, evaluate, predict, preview, diagnose) and
 ``Predictor.from_run`` build through here, so a config key is mapped to code in one place."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import lightning as L
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, ListConfig
 
 from tripose.augment.inplane import InplaneJitter
 from tripose.augment.occlusion import Occlusion
@@ -15,6 +17,7 @@ from tripose.data.crop import resolve_crop
 from tripose.data.datamodule import TriposeDataModule
 from tripose.data.patches import InputFormat
 from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
+from tripose.data.scene_layout import SceneSpec
 from tripose.data.triplets import SamplingSpec
 from tripose.lit.callbacks import WeightEMA
 from tripose.lit.module import TriposeModule
@@ -34,6 +37,10 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
             raise ConfigError(f"data.train_split needs a BOP source (data=bop or data=linemod), not data={d.name}")
         real_train = instantiate(d.objects, split=d.train_split, obj_ids=list(objects.obj_ids), scenes=None,
                                  targets=None, min_visib=d.get("train_min_visib", d.min_visib))
+    scenes = scene_spec(cfg)
+    sampling = SamplingSpec.from_mapping(d)
+    if scenes is not None:  # the share of scene-crop anchors is the scenes group's own key
+        sampling = replace(sampling, p_scene=float(cfg.scenes.p))
     return TriposeDataModule(
         objects=objects,
         views=ViewSpec(**cfg.views),
@@ -44,7 +51,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         background=instantiate(cfg.noise),
         inplane=InplaneJitter(cfg.augment.inplane_deg),
         color=instantiate(cfg.augment.color) if cfg.augment.get("color") else None,
-        sampling=SamplingSpec.from_mapping(d),
+        sampling=sampling,
         cache_dir=cfg.paths.cache_dir,
         seed=cfg.seed,
         render_workers=cfg.get("render_workers", 1),
@@ -52,7 +59,21 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         lighting=light_spec(cfg),
         occlusion=occlusion(cfg),
         real_train_source=real_train,
+        scenes=scenes,
     )
+
+
+def scene_spec(cfg: DictConfig) -> SceneSpec | None:
+    """The ``scenes`` group as a :class:`SceneSpec` (None when it renders none); errors name the key."""
+    sc = cfg.get("scenes")
+    if sc is None or not sc.get("per_object"):
+        return None
+    kw = {k: (tuple(v) if k in ("neighbours", "distractors", "gap") else v) for k, v in sc.items() if k not in ("lights", "p")}
+    try:
+        lights = LightSpec(**{k: (tuple(v) if isinstance(v, ListConfig) else v) for k, v in sc.get("lights", {}).items()})
+        return SceneSpec(**kw, lights=lights)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"scenes: {e}") from None
 
 
 def occlusion(cfg: DictConfig) -> Occlusion | None:

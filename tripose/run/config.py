@@ -21,6 +21,18 @@ def _in_channels(channels) -> int:
 OmegaConf.register_new_resolver("tripose.in_channels", _in_channels, replace=True)
 
 
+def cpu_precision() -> str:
+    """``trainer.precision`` for the CPU trainer: ``bf16-mixed`` where oneDNN runs bfloat16 on
+    this CPU's own units (AVX-512 or AMX), else ``32-true``. Without them bfloat16 is emulated:
+    on an AVX2-only EPYC the wide network's step took 3.08 s in bf16 against 0.31 s in fp32."""
+    import torch
+
+    return "bf16-mixed" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "32-true"
+
+
+OmegaConf.register_new_resolver("tripose.cpu_precision", cpu_precision, replace=True)
+
+
 def _run_dir_or(resume: str | None, default: str) -> str:
     """``hydra.run.dir``: a resumed run's own folder (``resume=``, :mod:`tripose.run.resume`), else a new one."""
     return str(resume) if resume else default
@@ -101,6 +113,7 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"data.p_real must be in [0, 1] or null, got {p_real}")
     if not 0 <= cfg.data.p_same_object <= 1:
         raise ConfigError(f"data.p_same_object must be in [0, 1], got {cfg.data.p_same_object}")
+    validate_scenes(cfg)
     v = cfg.views
     if v.db_level < 0 or v.train_level < 0:
         raise ConfigError("views.db_level and views.train_level must be >= 0")
@@ -121,6 +134,20 @@ def validate(cfg: DictConfig) -> None:
     if decay is not None and (isinstance(decay, bool) or not isinstance(decay, (int, float)) or not 0 < decay < 1):
         raise ConfigError(f"ema_decay must be in (0, 1) or null (off), got {decay!r}")
     validate_retrieval(cfg)
+
+
+def validate_scenes(cfg: DictConfig) -> None:
+    """Checks the ``scenes`` group (rendered cluttered scene crops) against ``data.p_real``."""
+    sc = cfg.get("scenes") or {}
+    per_object, p = sc.get("per_object", 0), sc.get("p", 0.0)
+    if not isinstance(per_object, int) or per_object < 0:
+        raise ConfigError(f"scenes.per_object must be an integer >= 0, got {per_object!r}")
+    if not per_object:
+        return
+    p_real = cfg.data.get("p_real") or 0.0
+    if not 0 < p <= 1 - p_real:
+        raise ConfigError(f"scenes.p (the share of anchors that are scene crops) must be in (0, 1 - data.p_real] = "
+                          f"(0, {1 - p_real:g}], got {p}")
 
 
 def validate_retrieval(cfg: DictConfig) -> None:

@@ -1,7 +1,9 @@
 _target_: lightning.Trainer
 accelerator: cpu
 devices: 1
-precision: bf16-mixed   # CPU autocast: ~1.6x faster on AVX-512/AMX, loss kept in fp32
+# bf16-mixed (CPU autocast, ~1.6x faster, loss kept in fp32) where the CPU has AVX-512 or AMX;
+# 32-true on AVX2-only CPUs, where bfloat16 is emulated and ~10x slower (tripose/run/config.py).
+precision: ${tripose.cpu_precision:}
 max_epochs: 20
 log_every_n_steps: 10
 check_val_every_n_epoch: 1
