@@ -125,3 +125,14 @@ def test_linemod_and_bigbird_configs_compose():
     assert compose(["data=linemod", "patch.cube=0.3"]).patch.cube == 0.3
     cfg = compose(["data=bigbird", "data.root=/x"])
     assert cfg.data.objects._target_.endswith("BigBirdObjects") and cfg.views.distance == 0.7
+
+
+def test_cpu_precision_is_bf16_only_where_the_cpu_runs_it():
+    """The CPU trainer's precision follows the CPU: emulated bfloat16 (AVX2 only) is ~10x slower."""
+    import torch
+
+    from tripose.run.config import cpu_precision
+
+    native = torch.ops.mkldnn._is_mkldnn_bf16_supported()
+    assert cpu_precision() == ("bf16-mixed" if native else "32-true")
+    assert compose([]).trainer.precision == cpu_precision()
