@@ -32,7 +32,7 @@ def main(sizes: tuple[int, ...] = (64, 128), views: int = 300) -> list[dict]:
             r.render_many(mesh, K, poses)
             dt = time.perf_counter() - t
         rows.append({"size": size, "views": views, "views_per_s": views / dt, "faces": len(mesh.faces)})
-    return rows + sets()
+    return rows + sets() + scenes()
 
 
 def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
@@ -59,10 +59,46 @@ def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
     return rows
 
 
+def scenes(per_object: int = 40) -> list[dict]:
+    """Scene crops (``scenes=cluttered``) of the LM-O scans when ../shared/data/lmo is here, else of
+    toy objects: layouts, the visibility passes, the shadowed colour pass and both cuts, per view,
+    with the preset's 2-5 neighbours and 0-3 distractors on procedural grounds."""
+    from pathlib import Path
+
+    from tripose.data.samples import PatchSpec
+    from tripose.data.scene_layout import SceneSpec, footprint
+    from tripose.data.scene_set import N_DISTRACTORS, distractor_meshes, ground_textures, render_scene_crops
+    from tripose.data.sets import random_rotations
+    from tripose.render.scene import SceneRenderer
+
+    lmo = Path(__file__).resolve().parents[2] / "shared" / "data" / "lmo"
+    if lmo.is_dir():
+        from tripose.data.bop import BopObjects
+
+        meshes, what = BopObjects(root=lmo).meshes(), "LM-O scans"
+    else:
+        meshes, what = ToyObjects(4, seed=0).meshes(), "toy objects"
+    patch, spec = PatchSpec(size=64, cube=0.25, crop="box", render_scale=2), SceneSpec(per_object=per_object, seed=0)
+    bank = list(meshes) + distractor_meshes(N_DISTRACTORS, 0)
+    textures = ground_textures([], spec.procedural_textures, 0)
+    rng = np.random.default_rng(0)
+    Rs = [random_rotations(per_object, 45.0, rng) for _ in meshes]
+    ds = [np.full(per_object, 1.0) for _ in meshes]
+    r = SceneRenderer(128, bank, textures, spec.shadows)
+    t = time.perf_counter()
+    render_scene_crops(r, len(meshes), [footprint(m.vertices) for m in bank], len(textures), Rs, ds, patch, spec)
+    dt = time.perf_counter() - t
+    n = per_object * len(meshes)
+    return [{"size": 128, "views": n, "views_per_s": n / dt, "faces": int(np.mean([len(m.faces) for m in meshes])),
+             "scenes": what}]
+
+
 def report(rows: list[dict]) -> str:
     lines = ["| what | render side (px) | views | views/s | mesh faces |", "|---|---|---|---|---|"]
     for r in rows:
         what = f"set with patches, {r['set_workers']} process(es)" if "set_workers" in r else "renderer only"
+        if "scenes" in r:
+            what = f"scene crops (`scenes=cluttered`), {r['scenes']}, 1 process: {1e3 / r['views_per_s']:.0f} ms per crop"
         lines.append(f"| {what} | {r['size']} | {r['views']} | {r['views_per_s']:.0f} | {r['faces']} |")
     return "\n".join(lines)
 

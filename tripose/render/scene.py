@@ -92,12 +92,14 @@ class SceneRenderer:
         """(visible, alone): the anchor's visible pixels in the scene and its full silhouette,
         both (side, side) bool, camera at object-to-camera pose (R, t)."""
         self._aim(K, R, t, R)
-        seg = {n: (0, 0, 255) for n in self._nodes}
+        return self._anchor_pixels(alone=False), self._anchor_pixels(alone=True)
+
+    def _anchor_pixels(self, alone: bool) -> np.ndarray:
+        """(side, side) bool: the anchor's pixels, with the other nodes in front of it drawn
+        (``alone`` False) or skipped (pyrender's segmentation pass draws only the nodes it maps)."""
+        seg = {} if alone else {n: (0, 0, 255) for n in self._nodes}
         seg[self._anchor_node] = (255, 255, 255)
-        vis = self._r.render(self._scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg)[0][..., 0] > 127
-        alone = self._r.render(self._scene, flags=pyrender.RenderFlags.SEG,
-                               seg_node_map={self._anchor_node: (255, 255, 255)})[0][..., 0] > 127
-        return vis, alone
+        return self._r.render(self._scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg)[0][..., 0] > 127
 
     def render(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, R_light: np.ndarray) -> tuple[View, np.ndarray]:
         """The scene at object-to-camera pose (R, t) of the anchor, lit from the layout's light
@@ -109,9 +111,7 @@ class SceneRenderer:
         """
         self._aim(K, R, t, R_light)
         rgb, depth = self._r.render(self._scene, flags=self._flags)
-        seg = {n: (0, 0, 255) for n in self._nodes}
-        seg[self._anchor_node] = (255, 255, 255)
-        vis = self._r.render(self._scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg)[0][..., 0] > 127
+        vis = self._anchor_pixels(alone=False)
         depth = np.asarray(depth, np.float32)
         mask = depth > 0
         rgb = np.ascontiguousarray(rgb[..., :3])
