@@ -58,6 +58,13 @@ def test_diagnose_writes_the_ladder(colour_run, tmp_path):
     half = json.loads((tmp_path / "half" / "ladder.json").read_text())
     assert half["n"] < 6 and 0 <= half["aspect_tol_train_p99"] < 1  # the other crops trained
     assert f"the {6 - half['n']} real training crops' boxes differ" in (tmp_path / "half" / "ladder.md").read_text()
+    # No real crop trained but scene crops would: their visible boxes give the tolerance.
+    out = _diagnose([f"run_dir={run}", f"out={tmp_path / 'sc'}", f"paths.cache_dir={cache}", "scenes=cluttered",
+                     "scenes.per_object=3", "scenes.textures=null", "scenes.procedural_textures=1"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    sc = json.loads((tmp_path / "sc" / "ladder.json").read_text())
+    assert sc["n"] == 6 and sc["aspect_tol_source"] == "scene crops" and 0 <= sc["aspect_tol_train_p99"] < 1
+    assert "the 6 scene crops' boxes differ" in (tmp_path / "sc" / "ladder.md").read_text()
     assert (tmp_path / "d" / "worst_real_crops.png").stat().st_size > 1000
 
 

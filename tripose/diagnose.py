@@ -25,6 +25,8 @@ from omegaconf import DictConfig
 from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
 from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
+from tripose.data.samples import SampleSet
+from tripose.data.scene_set import build_scenes
 from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
 from tripose.data.triplets import nearest_templates
@@ -93,13 +95,18 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
           f"B {lad.ratio[2]:.2f}.\n")
     result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(),
               "rows": [{"input": k, **v} for k, v in lad.rows.items()], "time_s": time.perf_counter() - t0}
-    train = dm.real_train_crops
+    train, source = dm.real_train_crops, "real training crops"
+    if (train is None or not len(train)) and dm.scenes is not None:
+        # No real crop trained (e.g. lmo_synthetic): the scene crops are cut from their visible
+        # boxes as real crops are, so their boxes say as much about occlusion (from the cache).
+        arrays, _ = build_scenes(meshes, dm.objects.key(), dm.views, patch, dm.scenes, dm.cache_dir)
+        train, source = SampleSet.from_arrays(arrays, scene=True), "scene crops"
     if train is not None and len(train):
         # What retrieval.aspect_tol should be on this data: geometry of the training crops alone.
         near = nearest_templates(train.obj, train.q, db.obj, db.q, k=1)[:, 0]
         tol = aspect_tolerance(train.box_aspect(), db.box_aspect()[near])
-        result["aspect_tol_train_p99"] = tol
-        md += (f"Box-shape gate: the {len(train)} real training crops' boxes differ from their GT-nearest templates' "
+        result["aspect_tol_train_p99"], result["aspect_tol_source"] = tol, source
+        md += (f"Box-shape gate: the {len(train)} {source}' boxes differ from their GT-nearest templates' "
                f"by {tol:.3f} in |log(w/h)| at the 99th percentile (a retrieval.aspect_tol for this data; "
                f"the run's: {r.get('aspect_tol')}).\n")
     out_dir.mkdir(parents=True, exist_ok=True)
