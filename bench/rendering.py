@@ -62,14 +62,14 @@ def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
 def scenes(per_object: int = 40) -> list[dict]:
     """Scene crops (``scenes=cluttered``) of the LM-O scans when ../shared/data/lmo is here, else of
     toy objects: layouts, the visibility passes, the shadowed colour pass and both cuts, per view,
-    with the preset's 2-5 neighbours and 0-3 distractors on procedural grounds."""
+    with the preset's 2-5 neighbours and 0-3 distractors on procedural grounds, in one and in two
+    processes (their start-up included)."""
     from pathlib import Path
 
     from tripose.data.samples import PatchSpec
-    from tripose.data.scene_layout import SceneSpec, footprint
+    from tripose.data.scene_layout import SceneSpec
     from tripose.data.scene_set import N_DISTRACTORS, distractor_meshes, ground_textures, render_scene_crops
     from tripose.data.sets import random_rotations
-    from tripose.render.scene import SceneRenderer
 
     lmo = Path(__file__).resolve().parents[2] / "shared" / "data" / "lmo"
     if lmo.is_dir():
@@ -84,13 +84,15 @@ def scenes(per_object: int = 40) -> list[dict]:
     rng = np.random.default_rng(0)
     Rs = [random_rotations(per_object, 45.0, rng) for _ in meshes]
     ds = [np.full(per_object, 1.0) for _ in meshes]
-    r = SceneRenderer(128, bank, textures, spec.shadows)
-    t = time.perf_counter()
-    render_scene_crops(r, len(meshes), [footprint(m.vertices) for m in bank], len(textures), Rs, ds, patch, spec)
-    dt = time.perf_counter() - t
-    n = per_object * len(meshes)
-    return [{"size": 128, "views": n, "views_per_s": n / dt, "faces": int(np.mean([len(m.faces) for m in meshes])),
-             "scenes": what}]
+    rows = []
+    for w in (1, 2):
+        t = time.perf_counter()
+        render_scene_crops(bank, textures, len(meshes), Rs, ds, patch, spec, w)
+        dt = time.perf_counter() - t
+        n = per_object * len(meshes)
+        rows.append({"size": 128, "views": n, "views_per_s": n / dt, "faces": int(np.mean([len(m.faces) for m in meshes])),
+                     "scenes": what, "set_workers": w})
+    return rows
 
 
 def report(rows: list[dict]) -> str:
@@ -98,7 +100,8 @@ def report(rows: list[dict]) -> str:
     for r in rows:
         what = f"set with patches, {r['set_workers']} process(es)" if "set_workers" in r else "renderer only"
         if "scenes" in r:
-            what = f"scene crops (`scenes=cluttered`), {r['scenes']}, 1 process: {1e3 / r['views_per_s']:.0f} ms per crop"
+            what = (f"scene crops (`scenes=cluttered`), {r['scenes']}, {r['set_workers']} process(es): "
+                    f"{1e3 / r['views_per_s']:.0f} ms per crop")
         lines.append(f"| {what} | {r['size']} | {r['views']} | {r['views_per_s']:.0f} | {r['faces']} |")
     return "\n".join(lines)
 

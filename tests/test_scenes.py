@@ -86,6 +86,9 @@ def test_scene_crops_are_cut_like_real_crops(tmp_path):
         assert abs(a["aspect"][k] - np.log(w / h)) < 0.2
     again, hit = build_scenes(meshes, {"toy": 3}, views, PATCH, spec, str(tmp_path))
     assert hit and all(np.array_equal(a[k], again[k]) for k in a)
+    # Two render processes, one object each at a time: the same crops, byte for byte.
+    two, hit = build_scenes(meshes, {"toy": 3}, views, PATCH, spec, str(tmp_path / "two"), workers=2)
+    assert not hit and all(np.array_equal(a[k], two[k]) for k in a)
 
     # No neighbour at all: the anchor alone on its ground, cut at the pose the crop records.
     alone = SceneSpec(per_object=3, neighbours=(0, 0), distractors=(0, 0), procedural_textures=1, seed=4)

@@ -309,7 +309,7 @@ class TriposeDataModule(L.LightningDataModule):
             self._add_real()
         if not eval_only and self.scenes is not None and self.scenes.per_object > 0:
             arrays, self.cache_hits["scenes"] = build_scenes(
-                meshes, self.objects.key(), self.views, self.patch, self.scenes, self.cache_dir)
+                meshes, self.objects.key(), self.views, self.patch, self.scenes, self.cache_dir, self.render_workers)
             self.sets["train"] = SampleSet.cat([self.sets["train"], SampleSet.from_arrays(arrays, scene=True)])
         if isinstance(self.objects, KnowsSymmetries):
             self.symmetries = [torch.from_numpy(matrix_to_quaternion(S)).float() for S in self.objects.symmetries()]

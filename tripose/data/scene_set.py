@@ -35,7 +35,7 @@ N_DISTRACTORS = 12
 #: Side of every ground texture in pixels.
 TEXTURE_SIDE = 512
 #: Bump when the way scene crops are rendered or cut changes.
-SCENE_VERSION = 1
+SCENE_VERSION = 2  # 2: each object's layouts from its own generator (any worker count)
 
 
 def distractor_meshes(n: int, seed: int) -> list[trimesh.Trimesh]:
@@ -99,17 +99,22 @@ def _visible_box(vis: np.ndarray, centre: np.ndarray, half: float) -> list[float
     return [lo[0] + 0.5, lo[1] + 0.5, hi[0] - lo[0], hi[1] - lo[1]]
 
 
-def render_scene_crops(
-    renderer, n_objects: int, footprints: Sequence[tuple[float, float]], n_textures: int,
-    rotations: Sequence[np.ndarray], distances: Sequence[np.ndarray], patch: PatchSpec, spec: SceneSpec,
+#: The columns of a scene-crop set (:func:`render_object_scenes`).
+COLUMNS = ("rgb", "depth", "mask", "silhouette", "obj", "q", "centre", "focal", "aspect", "visib")
+
+
+def render_object_scenes(
+    renderer, o: int, rotations: np.ndarray, distances: np.ndarray, n_objects: int,
+    footprints: Sequence[tuple[float, float]], n_textures: int, patch: PatchSpec, spec: SceneSpec,
 ) -> dict[str, np.ndarray]:
-    """Renders and cuts every object's scene crops.
+    """Renders and cuts object ``o``'s scene crops, its layouts drawn from its own generator (so a
+    set is the same whichever process renders which object).
 
     Args:
         renderer: a :class:`tripose.render.scene.SceneRenderer` of side ``size * render_scale``.
-        n_objects: the bank's first meshes that are the dataset's objects (the anchors).
+        o: the anchor, one of the bank's first ``n_objects`` meshes (the dataset's objects).
+        rotations, distances: (N, 3, 3) and (N,) anchor poses on the optical axis.
         footprints: per mesh of the bank, :func:`tripose.data.scene_layout.footprint`.
-        rotations, distances: per object, (N_o, 3, 3) and (N_o,) anchor poses on the optical axis.
 
     Returns:
         ``rgb`` (N, 3, S, S) uint8, ``depth`` (N, 1, S, S) float16, ``mask`` and ``silhouette``
@@ -117,55 +122,83 @@ def render_scene_crops(
         ``aspect`` (N,) log(w / h) of the visible box, ``visib`` (N,) the anchor's visible fraction.
     """
     side = patch.size * patch.render_scale
-    rng = np.random.default_rng(spec.seed)
-    cols: dict[str, list] = {k: [] for k in ("rgb", "depth", "mask", "silhouette", "obj", "q", "centre", "focal",
-                                              "aspect", "visib")}
-    with tqdm(total=sum(len(r) for r in rotations), desc="render scenes", unit="view", leave=False) as bar:
-        for o in range(n_objects):
-            verts = renderer.vertices[o]
-            for R, d in zip(rotations[o], distances[o]):
-                bar.update(1)
-                t = np.array([0.0, 0.0, float(d)])
-                uv = project(LINEMOD_K, verts @ R.T + t)
-                c = (uv.min(0) + uv.max(0)) / 2
-                half1 = float((uv.max(0) - uv.min(0)).max()) / 2 * 1.05 + 2
-                K1 = crop_intrinsics(LINEMOD_K, c, half1, side)
-                for attempt in range(spec.tries + 1):
-                    layout = draw_layout(o, R, footprints, n_objects, n_textures, spec, rng)
-                    if attempt == spec.tries:  # every draw hid too much: the ground and light alone
-                        layout = layout.without_neighbours()
-                    renderer.set_layout(o, layout)
-                    vis, alone = renderer.anchor_masks(K1, R, t)
-                    visib = vis.sum() / max(int(alone.sum()), 1)
-                    if visib >= spec.min_visib and vis.any():
-                        break
-                box = _visible_box(vis, c, half1)
-                point, Rc, half = box_window(LINEMOD_K, box, float(d), patch.box_scale)
-                K2 = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
-                view, sil = renderer.render(K2, Rc @ R, Rc @ t, R)
-                p = extract(view, Rc @ point, patch.cube, patch.size, half=side / 2)
-                s = extract(View(view.rgb, view.depth, sil, view.K, view.R, view.t), Rc @ point, patch.cube, patch.size,
-                            half=side / 2)
-                cols["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
-                cols["depth"].append(p.depth.astype(np.float16))
-                cols["mask"].append(p.mask)
-                cols["silhouette"].append(s.mask)
-                cols["obj"].append(o)
-                cols["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
-                cols["centre"].append((Rc @ t).astype(np.float32))
-                cols["focal"].append(np.float32(patch.size * LINEMOD_K[0, 0] / (2 * half)))
-                cols["aspect"].append(np.float32(np.log(box[2] / box[3])))
-                cols["visib"].append(np.float32(visib))
+    rng = np.random.default_rng([spec.seed, 5, o])
+    cols: dict[str, list] = {k: [] for k in COLUMNS}
+    verts = renderer.vertices[o]
+    for R, d in zip(rotations, distances):
+        t = np.array([0.0, 0.0, float(d)])
+        # First a window on the whole silhouette's box, in the frame's own pixel grid: which of
+        # the anchor the layout leaves visible, and that part's box (BOP's bbox_visib).
+        uv = project(LINEMOD_K, verts @ R.T + t)
+        c = (uv.min(0) + uv.max(0)) / 2
+        half1 = float((uv.max(0) - uv.min(0)).max()) / 2 * 1.05 + 2
+        K1 = crop_intrinsics(LINEMOD_K, c, half1, side)
+        for attempt in range(spec.tries + 1):
+            layout = draw_layout(o, R, footprints, n_objects, n_textures, spec, rng)
+            if attempt == spec.tries:  # every draw hid too much: the ground and light alone
+                layout = layout.without_neighbours()
+            renderer.set_layout(o, layout)
+            vis, alone = renderer.anchor_masks(K1, R, t)
+            visib = vis.sum() / max(int(alone.sum()), 1)
+            if visib >= spec.min_visib and vis.any():
+                break
+        # Then the crop a detector's box gives: the window on that box, the camera turned onto its ray.
+        box = _visible_box(vis, c, half1)
+        point, Rc, half = box_window(LINEMOD_K, box, float(d), patch.box_scale)
+        K2 = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+        view, sil = renderer.render(K2, Rc @ R, Rc @ t, R)
+        p = extract(view, Rc @ point, patch.cube, patch.size, half=side / 2)
+        s = extract(View(view.rgb, view.depth, sil, view.K, view.R, view.t), Rc @ point, patch.cube, patch.size,
+                    half=side / 2)
+        cols["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
+        cols["depth"].append(p.depth.astype(np.float16))
+        cols["mask"].append(p.mask)
+        cols["silhouette"].append(s.mask)
+        cols["obj"].append(o)
+        cols["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
+        cols["centre"].append((Rc @ t).astype(np.float32))
+        cols["focal"].append(np.float32(patch.size * LINEMOD_K[0, 0] / (2 * half)))
+        cols["aspect"].append(np.float32(np.log(box[2] / box[3])))
+        cols["visib"].append(np.float32(visib))
     out = {k: np.stack(v) for k, v in cols.items()}
     out["obj"] = out["obj"].astype(np.int64)
     return out
 
 
+def render_scene_crops(
+    bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], n_objects: int,
+    rotations: Sequence[np.ndarray], distances: Sequence[np.ndarray], patch: PatchSpec, spec: SceneSpec,
+    workers: int = 1,
+) -> dict[str, np.ndarray]:
+    """Every object's scene crops (:func:`render_object_scenes`), in one process or in
+    ``workers`` spawned ones (:func:`tripose.render.pool.scenes_in_workers`), the same arrays either way.
+
+    Args:
+        bank: the dataset's ``n_objects`` meshes, then the distractors; textures: the grounds.
+        rotations, distances: per object, (N_o, 3, 3) and (N_o,) anchor poses.
+    """
+    footprints = [footprint(m.vertices) for m in bank]
+    tasks = [(o, rotations[o], distances[o], n_objects, footprints, len(textures), patch, spec) for o in range(n_objects)]
+    side = patch.size * patch.render_scale
+    if workers > 1:
+        from tripose.render.pool import scenes_in_workers
+
+        parts = scenes_in_workers(bank, textures, spec.shadows, side, render_object_scenes, tasks, workers)
+    else:
+        from tripose.render.scene import SceneRenderer
+
+        renderer = SceneRenderer(side, bank, textures, spec.shadows)
+        parts = [render_object_scenes(renderer, *task) for task in tqdm(tasks, desc="render scenes", unit="object",
+                                                                       leave=False)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in COLUMNS}
+
+
 def build_scenes(
     meshes: Sequence[trimesh.Trimesh], objects_key: dict, views: ViewSpec, patch: PatchSpec, spec: SceneSpec,
-    cache_dir: str,
+    cache_dir: str, workers: int = 1,
 ) -> tuple[dict[str, np.ndarray], bool]:
-    """The scene crops of every object (``spec.per_object`` each), from the cache or rendered.
+    """The scene crops of every object (``spec.per_object`` each), from the cache or rendered
+    (by ``workers`` processes, ``render_workers``: the crops do not depend on it).
 
     Anchor poses are off-grid: uniform upper-hemisphere viewpoints, in-plane angles within the
     views' range and distances within 10% of the views' distance, as the rendered val set draws
@@ -181,15 +214,12 @@ def build_scenes(
 
     def build() -> dict[str, np.ndarray]:
         from tripose.data.sets import random_rotations
-        from tripose.render.scene import SceneRenderer
 
         bank = list(meshes) + distractor_meshes(N_DISTRACTORS, spec.seed)
         textures = ground_textures(files, spec.procedural_textures, spec.seed)
         rng = np.random.default_rng([spec.seed, 3])
         Rs = [random_rotations(spec.per_object, views.inplane_max, rng) for _ in meshes]
         ds = [views.distance * (1 + rng.uniform(-0.1, 0.1, spec.per_object)) for _ in meshes]
-        renderer = SceneRenderer(patch.size * patch.render_scale, bank, textures, spec.shadows)
-        return render_scene_crops(renderer, len(meshes), [footprint(m.vertices) for m in bank], len(textures),
-                                  Rs, ds, patch, spec)
+        return render_scene_crops(bank, textures, len(meshes), Rs, ds, patch, spec, workers)
 
     return load_or_build(cache_dir, "scenes", key, build)

@@ -79,3 +79,30 @@ def render_in_workers(
                 bar.update(len(Rs))
                 out[o].append(arrays)
     return out
+
+
+def _init_scenes(bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool, side: int) -> None:
+    from tripose.render.scene import SceneRenderer
+
+    _worker.update(scene_renderer=SceneRenderer(side, bank, textures, shadows))
+
+
+def _run_scene(task: tuple[Callable, tuple]) -> dict[str, np.ndarray]:
+    fn, args = task
+    return fn(_worker["scene_renderer"], *args)
+
+
+def scenes_in_workers(
+    bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool, side: int,
+    render: Callable[..., dict[str, np.ndarray]], tasks: Sequence[tuple], workers: int,
+) -> list[dict[str, np.ndarray]]:
+    """``render(scene_renderer, *task)`` for every task, in ``workers`` spawned processes that each
+    open one :class:`tripose.render.scene.SceneRenderer` of the bank and textures; results in task
+    order (one task per object: each draws its layouts from its own generator)."""
+    if workers < 2:
+        raise ValueError(f"scenes_in_workers needs >= 2 workers, got {workers}")
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_scenes,
+                             initargs=(list(bank), list(textures), shadows, side)) as pool:
+        results = pool.map(_run_scene, [(render, t) for t in tasks])
+        return list(tqdm(results, total=len(tasks), desc=f"render scenes ({workers} workers)", unit="object",
+                         leave=False))
