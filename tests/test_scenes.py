@@ -142,8 +142,9 @@ def test_scene_anchors_keep_their_surroundings(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, match", [
-    (["scenes=cluttered", "scenes.p=0"], r"scenes.p \(the share"),
-    (["scenes=cluttered", "scenes.p=0.9", "data=linemod", "data.root=/x", "data.p_real=0.3"], r"\(0, 0.7\]"),
+    (["scenes=cluttered", "scenes.p=0", "patch.channels=[rgb]"], r"scenes.p \(the share"),
+    (["scenes=cluttered", "scenes.p=0.9", "data=linemod", "data.root=/x", "data.p_real=0.3", "patch.channels=[rgb]"],
+     r"\(0, 0.7\]"),
     (["scenes=cluttered", "scenes.per_object=-2"], "scenes.per_object must be an integer"),
 ])
 def test_bad_scene_config_names_the_key(overrides, match):
@@ -154,8 +155,17 @@ def test_bad_scene_config_names_the_key(overrides, match):
         validate(compose(overrides))
 
 
-def test_scene_crops_need_box_crops(tmp_path):
+def test_centre_scene_crops_frame_the_cube(tmp_path):
+    """With depth channels (data.crop=centre) the scene crops are cut as the rendered sets are: the
+    cube around the object's centre on the axis, the pose unturned, depth normalised in the cube."""
     from tripose.data.scene_set import build_scenes
 
-    with pytest.raises(ValueError, match="needs data.crop=box"):
-        build_scenes(_bank(1), {}, ViewSpec(), PatchSpec(crop="centre"), SceneSpec(per_object=1), str(tmp_path))
+    patch = PatchSpec(size=32, cube=0.4, render_scale=2, crop="centre")
+    spec = SceneSpec(per_object=3, neighbours=(1, 2), distractors=(0, 1), procedural_textures=1, seed=1)
+    a, _ = build_scenes(_bank(2), {"toy": 2}, ViewSpec(distance=0.8), patch, spec, str(tmp_path))
+    assert np.allclose(a["centre"][:, :2], 0, atol=1e-6) and (a["centre"][:, 2] > 0.7).all()
+    assert np.allclose(a["focal"], 32 * a["centre"][:, 2] / 0.4, rtol=1e-5)
+    assert (a["silhouette"] <= a["mask"]).all() and a["silhouette"].any(axis=(1, 2, 3)).all()
+    inside = a["depth"][a["silhouette"]].astype(np.float32)
+    # The object lies within the cube (a few edge pixels average in a neighbour nearer than its front face).
+    assert np.mean((inside > 0) & (inside < 1)) > 0.95

@@ -1,8 +1,8 @@
 """The scene crops (config group ``scenes``): box crops of rendered cluttered scenes, cached.
 
-Each crop is cut as a real BOP crop is (:mod:`tripose.data.realcrop`): the window comes from the
-anchor's *visible* box (``bbox_visib``, what a detector sees), the pose is the GT's turned onto
-the box centre's ray, ``mask`` marks every pixel the scene covers (the rest, sky past the
+Each crop is cut as a real BOP crop is (:mod:`tripose.data.realcrop`): with ``data.crop=box`` the
+window comes from the anchor's *visible* box (``bbox_visib``, what a detector sees) and the pose
+is the GT's turned onto the box centre's ray (``centre``: the cube around the object's centre), ``mask`` marks every pixel the scene covers (the rest, sky past the
 ground's edge, is filled like a rendered anchor's background) and ``silhouette`` the anchor's own
 visible pixels. In training they are anchors of their own (``scenes.p``) that keep their
 surroundings: other objects, contact, shadows and a textured ground, which the fill of a render
@@ -11,7 +11,7 @@ on black cannot give.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import cv2
@@ -20,12 +20,11 @@ import trimesh
 from tqdm.auto import tqdm
 
 from tripose.data.cache import load_or_build
-from tripose.data.crop import box_window
+from tripose.data.crop import Cut, box_window, cut_centre
 from tripose.data.patches import extract
 from tripose.data.samples import PatchSpec, ViewSpec
 from tripose.data.scene_layout import SceneSpec, draw_layout, footprint
 from tripose.data.source import file_fingerprint
-from tripose.data.view import View
 from tripose.geometry.camera import LINEMOD_K, crop_intrinsics, project
 from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.render.settings import render_settings
@@ -142,22 +141,28 @@ def render_object_scenes(
             visib = vis.sum() / max(int(alone.sum()), 1)
             if visib >= spec.min_visib and vis.any():
                 break
-        # Then the crop a detector's box gives: the window on that box, the camera turned onto its ray.
         box = _visible_box(vis, c, half1)
-        point, Rc, half = box_window(LINEMOD_K, box, float(d), patch.box_scale)
-        K2 = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
-        view, sil = renderer.render(K2, Rc @ R, Rc @ t, R)
-        p = extract(view, Rc @ point, patch.cube, patch.size, half=side / 2)
-        s = extract(View(view.rgb, view.depth, sil, view.K, view.R, view.t), Rc @ point, patch.cube, patch.size,
-                    half=side / 2)
+        if patch.crop == "box":  # the crop a detector's box gives: the window on it, turned onto its ray
+            point, Rc, half = box_window(LINEMOD_K, box, float(d), patch.box_scale)
+            K2 = crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side)
+            view, sil = renderer.render(K2, Rc @ R, Rc @ t, R)
+            cut = Cut(extract(view, Rc @ point, patch.cube, patch.size, half=side / 2), Rc, Rc @ t,
+                      patch.size * LINEMOD_K[0, 0] / (2 * half))
+            s = extract(replace(view, mask=sil), Rc @ point, patch.cube, patch.size, half=side / 2)
+        else:  # the cube around the object's centre, on the axis, as the rendered sets cut it
+            half = LINEMOD_K[0, 0] * patch.cube / 2 / float(d)
+            view, sil = renderer.render(crop_intrinsics(LINEMOD_K, LINEMOD_K[:2, 2], half, side), R, t, R)
+            cut = cut_centre(view, t, patch.cube, patch.size)
+            s = cut_centre(replace(view, mask=sil), t, patch.cube, patch.size).patch
+        p = cut.patch
         cols["rgb"].append(np.round(p.rgb * 255).astype(np.uint8))
         cols["depth"].append(p.depth.astype(np.float16))
         cols["mask"].append(p.mask)
         cols["silhouette"].append(s.mask)
         cols["obj"].append(o)
-        cols["q"].append(matrix_to_quaternion(Rc @ R).astype(np.float32))
-        cols["centre"].append((Rc @ t).astype(np.float32))
-        cols["focal"].append(np.float32(patch.size * LINEMOD_K[0, 0] / (2 * half)))
+        cols["q"].append(matrix_to_quaternion(cut.Rc @ R).astype(np.float32))
+        cols["centre"].append(np.asarray(cut.centre, np.float32))
+        cols["focal"].append(np.float32(cut.focal))
         cols["aspect"].append(np.float32(np.log(box[2] / box[3])))
         cols["visib"].append(np.float32(visib))
     out = {k: np.stack(v) for k, v in cols.items()}
@@ -204,9 +209,6 @@ def build_scenes(
     views' range and distances within 10% of the views' distance, as the rendered val set draws
     them. Returns (arrays of :func:`render_scene_crops`, served from cache).
     """
-    if patch.crop != "box":
-        raise ValueError(f"scenes.per_object={spec.per_object} needs data.crop=box (scene crops are cut from "
-                         f"their visible box), got data.crop={patch.crop!r}")
     files = texture_files(spec.textures)
     key = {"objects": objects_key, "patch": asdict(patch), "render": render_settings(), "set": "scenes",
            "views": {"distance": views.distance, "inplane_max": views.inplane_max}, "scenes": spec.key(),
