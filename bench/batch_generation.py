@@ -2,7 +2,8 @@
 
 Times ``TripletBatches.make_batch`` (sampling, in-plane roll, background fill, normalisation) for
 a ``batch``-triplet batch against one optimiser step of the network on that batch (forward,
-loss, backward, Adam) under the CPU trainer's bf16 autocast. Rendered sets are random arrays of
+loss, backward, Adam) in the CPU trainer's precision on this machine (bf16 autocast where the CPU
+has bf16 units, else fp32: :func:`tripose.run.config.cpu_precision`). Rendered sets are random arrays of
 the real sizes: only tensor work is timed here, not rendering.
 
 ``python -m bench.batch_generation [--batch 300] [--repeats 20]``
@@ -25,6 +26,8 @@ from tripose.data.patches import InputFormat
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
+from tripose.run.builders import input_dtype
+from tripose.run.config import cpu_precision
 from tripose.run.runtime import keep_freed_memory
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "noise"
@@ -47,11 +50,11 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
     net = DescriptorNet(sum({"rgb": 3, "depth": 1, "normals": 3}[c] for c in channels), 32, 64)
     loss = TripletPairLoss("dynamic", 4.0, margin_scale=0.1)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
-    dt = torch.bfloat16  # the CPU trainer's bf16-mixed batches (tripose.run.builders.input_dtype)
+    dt = input_dtype(cpu_precision())  # the CPU trainer's batches on this machine (bfloat16 under bf16-mixed)
     probe = TripletBatches(train, db, sampler, NoBackground(), fmt, batch, 1, input_dtype=dt)
     x = probe.make_batch()
 
-    step = bare_step(net, loss, opt, x)
+    step = bare_step(net, loss, opt, x, dt == torch.bfloat16)
 
     rows = []
     for name, noise in ((n, configured_noise(n)) for n in noises):
@@ -72,7 +75,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), configured_noise("fractal"), InplaneJitter(7.5)
-    ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter, input_dtype=torch.bfloat16)
+    ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter, input_dtype=input_dtype(cpu_precision()))
     roll = jitter(batch, sampler.generator)
     a, p, k, _, _ = sampler.sample(batch, roll)
     rgb = torch.index_select(train.rgb, 0, a)  # uint8, as make_batch hands it to the roll
@@ -81,7 +84,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     filled = noise.fill_batch(rgb_r, depth_r, mask_r)
 
     def pack_out() -> None:
-        x = torch.empty((3 * batch, 2 + 2, 64, 64), dtype=torch.bfloat16)
+        x = torch.empty((3 * batch, 2 + 2, 64, 64), dtype=ds.db_x.dtype if ds.input_dtype == torch.bfloat16 else torch.float32)
         fmt(*filled, out=x[:batch])
         torch.index_select(ds.db_x, 0, p, out=x[batch: 2 * batch])
         torch.index_select(ds.db_x, 0, k, out=x[2 * batch:])
@@ -94,7 +97,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
          lambda: rotate_patches(rgb, depth, mask, roll)),
         (f"fractal noise: 4 octaves x 4 planes, {str(noise.gemm_dtype)[6:]} GEMMs", lambda: noise.sample(batch, 64)),
         ("fill (the noise, then a lerp per plane group; no packing)", lambda: noise.fill_batch(rgb_r, depth_r, mask_r)),
-        ("format anchors + copy 600 template patches (bfloat16)", pack_out),
+        (f"format anchors + copy 600 template patches ({str(ds.input_dtype)[6:]})", pack_out),
     ]
     times = interleaved_times([fn for _, fn in calls], repeats)
     return [{"stage": name, "ms": 1e3 * t} for (name, _), t in zip(calls, times)]

@@ -53,7 +53,7 @@ def preset_batches(repeats: int = 20) -> tuple[list[dict], dict]:
     net = instantiate(cfg.model)
     loss = instantiate(cfg.loss)
     opt = torch.optim.Adam(net.parameters(), 1e-3)
-    step = bare_step(net, loss, opt, ds.make_batch())
+    step = bare_step(net, loss, opt, ds.make_batch(), dt == torch.bfloat16)
     t_batch, t_step = interleaved_times([ds.make_batch, step], repeats)
 
     # The stages on one drawn batch, as make_batch calls them.
