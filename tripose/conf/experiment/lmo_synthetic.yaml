@@ -2,12 +2,17 @@
 # Colour-only LM-O from renders alone: no real crop in training (no real anchor, no clutter taken
 # from the test frames); backgrounds from the real RGB-D scenes of ../shared/data/backgrounds.
 # Every real crop (visib >= 0.7) is a test crop, cut from its GT box as a detector would give it.
+# Cluttered scene crops (the object among the others on a textured ground, cut from its visible
+# box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.142 -> 0.182 on the real
+# crops. Test queries are matched k=10 refine vote, rolled by +-7.5 deg too, and gated by their box
+# shape at the scene crops' 99th percentile (0.32: no photo chose it, tripose-diagnose prints it).
 # `python -m tripose.train +experiment=lmo_synthetic data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
   - override /data: linemod
   - override /noise: real
   - override /model: wide
+  - override /scenes: cluttered
 task_name: lmo_synthetic
 data:
   root: ${paths.data_dir}/lmo
@@ -19,3 +24,9 @@ patch:
   channels: [rgb]
 trainer:
   max_epochs: 150
+retrieval:
+  k: 10
+  refine: true
+  vote: true
+  inplane_tta: [-7.5, 7.5]
+  aspect_tol: 0.32
