@@ -169,3 +169,25 @@ def test_centre_scene_crops_frame_the_cube(tmp_path):
     inside = a["depth"][a["silhouette"]].astype(np.float32)
     # The object lies within the cube (a few edge pixels average in a neighbour nearer than its front face).
     assert np.mean((inside > 0) & (inside < 1)) > 0.95
+
+
+def test_the_sampler_draws_three_pools():
+    """Real crops with p_real, scene crops with p_scene, renders on black the rest; with p_real
+    None the photos are drawn uniformly among the renders, as without scenes."""
+    from tripose.data.triplets import TripletSampler
+
+    n, m = 600, 60
+    g = torch.Generator().manual_seed(0)
+    obj, q = torch.arange(n) % 3, torch.nn.functional.normalize(torch.randn(n, 4, generator=g), dim=1)
+    db_obj, db_q = torch.arange(m) % 3, torch.nn.functional.normalize(torch.randn(m, 4, generator=g), dim=1)
+    real, scene = torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)
+    real[:60], scene[60:120] = True, True
+    s = TripletSampler(obj, q, db_obj, db_q, seed=1, real=real, p_real=0.3, scene=scene, p_scene=0.5)
+    a = torch.cat([s.sample(500).anchor for _ in range(8)])
+    assert abs(real[a].float().mean() - 0.3) < 0.03 and abs(scene[a].float().mean() - 0.5) < 0.03
+    u = TripletSampler(obj, q, db_obj, db_q, seed=1, real=real, p_real=None, scene=scene, p_scene=0.5)
+    a = torch.cat([u.sample(500).anchor for _ in range(8)])
+    assert abs(scene[a].float().mean() - 0.5) < 0.03
+    assert abs(real[a].float().mean() - 0.5 * 60 / 540) < 0.02  # uniform over the 540 others
+    with pytest.raises(ValueError, match=r"scenes.p must be in \[0, 1 - data.p_real\]"):
+        TripletSampler(obj, q, db_obj, db_q, real=real, p_real=0.6, scene=scene, p_scene=0.5)

@@ -150,8 +150,9 @@ class TripletSampler:
             raise ValueError(f"scenes.p must be in [0, 1 - data.p_real], got {p_scene} (data.p_real={p_real})")
         self._scene_idx = None
         if p_scene > 0 and scene is not None and scene.any():
-            # Three pools: real crops (p_real), scene crops (p_scene), renders on black (the rest).
-            real = torch.zeros_like(scene) if real is None else real
+            # Three pools: real crops (p_real), scene crops (p_scene), renders on black (the rest;
+            # with p_real None the real crops are drawn uniformly among them, as without scenes).
+            real = torch.zeros_like(scene) if real is None or p_real is None else real
             self.p_real = 0.0 if p_real is None else p_real
             self.p_scene = p_scene
             self._real_idx, self._scene_idx = real.nonzero().squeeze(1), scene.nonzero().squeeze(1)
