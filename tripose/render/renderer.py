@@ -63,6 +63,28 @@ def _install_msaa_samples() -> None:
 _install_msaa_samples()
 
 
+def aim_camera(cam: pyrender.IntrinsicsCamera, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Sets ``cam``'s intrinsics to ``K`` and returns its node pose (4, 4) for the OpenCV
+    object-to-camera pose (R, t)."""
+    cam.fx, cam.fy, cam.cx, cam.cy = float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])
+    pose = np.eye(4)
+    pose[:3, :3] = R.T @ _CV_TO_GL
+    pose[:3, 3] = -R.T @ t
+    return pose
+
+
+def light_pose(towards: np.ndarray) -> np.ndarray:
+    """The node pose (4, 4) of a directional light shining from unit direction ``towards`` (the
+    lamp's side, scene frame): pyrender's directional light shines along its node's -z."""
+    d = np.asarray(towards, np.float64) / np.linalg.norm(towards)
+    a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, d)
+    x /= np.linalg.norm(x)
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([x, np.cross(d, x), d], 1)
+    return pose
+
+
 _OFFSCREEN: pyrender.OffscreenRenderer | None = None
 
 
@@ -153,15 +175,7 @@ class Renderer:
             self._light.intensity, self._scene.ambient_light = self._default_light, self._default_ambient
             factors = self._materials
         else:
-            d = R.T @ np.asarray(light[:3], np.float64)  # towards the lamp, object frame
-            d /= np.linalg.norm(d)
-            # A directional light shines along its node's -z: its z axis points at the lamp.
-            a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-            x = np.cross(a, d)
-            x /= np.linalg.norm(x)
-            pose = np.eye(4)
-            pose[:3, :3] = np.stack([x, np.cross(d, x), d], 1)
-            self._scene.set_pose(self._light_node, pose)
+            self._scene.set_pose(self._light_node, light_pose(R.T @ np.asarray(light[:3], np.float64)))
             self._light.intensity = float(light[3])
             self._scene.ambient_light = np.full(3, float(light[4]))
             factors = [(float(light[5]), float(light[6]))] * len(self._materials)
@@ -181,11 +195,7 @@ class Renderer:
         """
         if self._mesh_node is None:
             raise RuntimeError("Renderer.render called before set_mesh")
-        self._cam.fx, self._cam.fy, self._cam.cx, self._cam.cy = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]),
-                                                                  float(K[1, 2]))
-        pose = np.eye(4)
-        pose[:3, :3] = R.T @ _CV_TO_GL
-        pose[:3, 3] = -R.T @ t
+        pose = aim_camera(self._cam, K, R, t)
         self._scene.set_pose(self._cam_node, pose)
         self._set_light(pose, np.asarray(R, np.float64), light)
         if self._r is None:

@@ -13,7 +13,7 @@ from PIL import Image
 
 from tripose.data.scene_layout import Layout
 from tripose.data.view import View
-from tripose.render.renderer import _CV_TO_GL, _offscreen, pyrender
+from tripose.render.renderer import _offscreen, aim_camera, light_pose, pyrender
 from tripose.render.settings import AMBIENT
 
 #: Side of the square ground plane in metres: the upper-hemisphere views see its edge only near
@@ -68,22 +68,10 @@ class SceneRenderer:
         self._light_row = np.asarray(layout.light, np.float64)
 
     def _aim(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, R_light: np.ndarray) -> None:
-        self._cam.fx, self._cam.fy, self._cam.cx, self._cam.cy = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]),
-                                                                  float(K[1, 2]))
-        pose = np.eye(4)
-        pose[:3, :3] = R.T @ _CV_TO_GL
-        pose[:3, 3] = -R.T @ t
-        self._scene.set_pose(self._cam_node, pose)
+        self._scene.set_pose(self._cam_node, aim_camera(self._cam, K, R, t))
         # The light row's direction is in the frame of the camera at rotation R_light (the view's
         # own camera, before a box crop turns it): towards the lamp, in the anchor's frame.
-        d = R_light.T @ self._light_row[:3]
-        d /= np.linalg.norm(d)
-        a = np.array([1.0, 0.0, 0.0]) if abs(d[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        x = np.cross(a, d)
-        x /= np.linalg.norm(x)
-        lp = np.eye(4)
-        lp[:3, :3] = np.stack([x, np.cross(d, x), d], 1)  # a directional light shines along its -z
-        self._scene.set_pose(self._light_node, lp)
+        self._scene.set_pose(self._light_node, light_pose(R_light.T @ self._light_row[:3]))
         self._light.intensity = float(self._light_row[3])
         self._scene.ambient_light = np.full(3, float(self._light_row[4]))
         self._r.viewport_width = self._r.viewport_height = self.side
