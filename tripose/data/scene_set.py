@@ -1,12 +1,13 @@
-"""The scene crops (config group ``scenes``): box crops of rendered cluttered scenes, cached.
+"""The scene crops (config group ``scenes``): crops of rendered cluttered scenes, cached.
 
-Each crop is cut as a real BOP crop is (:mod:`tripose.data.realcrop`): with ``data.crop=box`` the
+Each crop is cut as a real BOP crop is (:mod:`tripose.data.realcrop`). With ``data.crop=box`` the
 window comes from the anchor's *visible* box (``bbox_visib``, what a detector sees) and the pose
-is the GT's turned onto the box centre's ray (``centre``: the cube around the object's centre), ``mask`` marks every pixel the scene covers (the rest, sky past the
-ground's edge, is filled like a rendered anchor's background) and ``silhouette`` the anchor's own
-visible pixels. In training they are anchors of their own (``scenes.p``) that keep their
-surroundings: other objects, contact, shadows and a textured ground, which the fill of a render
-on black cannot give.
+is the GT's turned onto the box centre's ray; with ``centre``, the window is the cube around the
+object's centre. ``mask`` marks every pixel the scene covers (the rest, sky past the ground's
+edge, is filled like a rendered anchor's background) and ``silhouette`` the anchor's own visible
+pixels. In training they are anchors of their own (``scenes.p``) that keep their surroundings:
+other objects, contact, shadows and a textured ground, which the fill of a render on black
+cannot give.
 """
 from __future__ import annotations
 
