@@ -98,7 +98,7 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
     train, source = dm.real_train_crops, "real training crops"
     if (train is None or not len(train)) and dm.scenes is not None:
         # No real crop trained (e.g. lmo_synthetic): the scene crops are cut from their visible
-        # boxes as real crops are, so their boxes say as much about occlusion (from the cache).
+        # boxes as real crops are, so their boxes say as much about occlusion (cached; rendered on a miss).
         arrays, _ = build_scenes(meshes, dm.objects.key(), dm.views, patch, dm.scenes, dm.cache_dir)
         train, source = SampleSet.from_arrays(arrays, scene=True), "scene crops"
     if train is not None and len(train):

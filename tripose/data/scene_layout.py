@@ -12,7 +12,8 @@ object's frame (its +z up, as the upper-hemisphere views assume):
   ``gap`` times the sum of their footprint radii, never overlapping each other;
 - one light, drawn as :func:`tripose.render.lighting.sample_lights` draws them.
 
-Layouts are drawn from one generator in view order, so a set of scenes is replayable from its
+Layouts are drawn from a generator in view order (one per object,
+:func:`tripose.data.scene_set.render_object_scenes`), so a set of scenes is replayable from its
 seed. Whether a layout hides too much of the anchor is for the renderer to say
 (:mod:`tripose.data.scene_set` redraws it).
 """

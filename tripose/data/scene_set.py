@@ -133,13 +133,16 @@ def render_object_scenes(
         c = (uv.min(0) + uv.max(0)) / 2
         half1 = float((uv.max(0) - uv.min(0)).max()) / 2 * 1.05 + 2
         K1 = crop_intrinsics(LINEMOD_K, c, half1, side)
+        n_alone = None  # the full silhouette's pixels: the same for every layout of this view
         for attempt in range(spec.tries + 1):
             layout = draw_layout(o, R, footprints, n_objects, n_textures, spec, rng)
             if attempt == spec.tries:  # every draw hid too much: the ground and light alone
                 layout = layout.without_neighbours()
             renderer.set_layout(o, layout)
-            vis, alone = renderer.anchor_masks(K1, R, t)
-            visib = vis.sum() / max(int(alone.sum()), 1)
+            vis = renderer.anchor_pixels(K1, R, t)
+            if n_alone is None:
+                n_alone = int(renderer.anchor_pixels(K1, R, t, alone=True).sum())
+            visib = vis.sum() / max(n_alone, 1)
             if visib >= spec.min_visib and vis.any():
                 break
         box = _visible_box(vis, c, half1)

@@ -76,14 +76,14 @@ class SceneRenderer:
         self._scene.ambient_light = np.full(3, float(self._light_row[4]))
         self._r.viewport_width = self._r.viewport_height = self.side
 
-    def anchor_masks(self, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(visible, alone): the anchor's visible pixels in the scene and its full silhouette,
-        both (side, side) bool, camera at object-to-camera pose (R, t)."""
+    def anchor_pixels(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, alone: bool = False) -> np.ndarray:
+        """(side, side) bool: the anchor's pixels, camera at object-to-camera pose (R, t): those
+        the layout leaves visible, or (``alone``) its full silhouette, which no layout changes."""
         self._aim(K, R, t, R)
-        return self._anchor_pixels(alone=False), self._anchor_pixels(alone=True)
+        return self._anchor_pixels(alone)
 
     def _anchor_pixels(self, alone: bool) -> np.ndarray:
-        """(side, side) bool: the anchor's pixels, with the other nodes in front of it drawn
+        """The anchor's pixels at the current camera, with the other nodes in front of it drawn
         (``alone`` False) or skipped (pyrender's segmentation pass draws only the nodes it maps)."""
         seg = {} if alone else {n: (0, 0, 255) for n in self._nodes}
         seg[self._anchor_node] = (255, 255, 255)
