@@ -125,6 +125,21 @@ def test_a_runs_test_figures_use_its_inplane_variants_and_box_shape_gate(trained
     assert not (tmp_path / "x" / "metrics.json").exists()
 
 
+def test_a_runs_test_figures_use_its_gradient_verification(trained, tmp_path):
+    """A run trained with retrieval.verify=edges reports the verified figures, which
+    tripose.evaluate reproduces; evaluated without it, the same network matches differently."""
+    _, cache = trained
+    keys = ["retrieval.verify=edges", "retrieval.verify_k=20", "retrieval.k=3"]
+    run = train_cli(tmp_path / "run", cache, [*TINY_TOY, *keys])
+    m = json.loads((run / "metrics.json").read_text())
+    check_figures(m)
+    again = evaluate_main([f"run_dir={run}", f"out={tmp_path / 'eval'}", f"paths.cache_dir={cache}"])
+    for k in ("test/classification", "test/acc_10", "test/acc_20", "test/mean_angle_err", "test/n"):
+        assert again[k] == pytest.approx(m[k], abs=1e-6), k
+    plain = evaluate_main([f"run_dir={run}", f"out={tmp_path / 'plain'}", f"paths.cache_dir={cache}", "retrieval.verify=null"])
+    assert plain["test/mean_angle_err"] != pytest.approx(m["test/mean_angle_err"], abs=1e-6)
+
+
 def test_bad_run_dirs_and_checkpoints(trained, tmp_path):
     run, cache = trained
     with pytest.raises(RunDirError, match="does not exist"):

@@ -207,6 +207,42 @@ def test_inplane_variants_recover_a_roll_between_templates(runs):
     assert max(errors["tta"]) < 6 and min(errors["plain"]) > 9, errors
 
 
+def test_the_gradient_verification_recovers_a_roll_between_templates(runs):
+    """The object at a template's pose rolled by -10 deg (templates 45 deg apart in-plane):
+    verified with the template rolls +-5/+-10 deg, the answer is that template rolled back to
+    within 6 deg (at these 32 px patches a 5-degree roll step is near what the edges resolve),
+    where the plain match is 10 deg off; the alternatives are plain templates of the candidates."""
+    from tripose.data.toy import ToyObjects
+    from tripose.geometry.camera import ray_to_axis_rotation
+    from tripose.geometry.quaternion import rotate_pose
+
+    _, rgb, cache = runs
+    plain = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "retrieval.verify=edges", "retrieval.verify_k=20"])
+    assert p.verify == "edges" and p.verify_k == 20 and len(p.edges) == len(p.db)
+    errors = {}
+    for t in (3, 10):
+        q = rotate_pose(p.db.q[t: t + 1].double(), torch.tensor([np.radians(-10.0)], dtype=torch.float64))[0]
+        X = np.array([0.05, -0.03, 0.6])
+        R = ray_to_axis_rotation(X).T @ quaternion_to_matrix(q.numpy())
+        with Renderer(640, 480) as r:
+            r.set_mesh(ToyObjects(2, seed=0).meshes()[int(p.db.obj[t])])
+            view = r.render(LINEMOD_K, R, X)
+        ys, xs = np.nonzero(view.mask)
+        bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        for name, pr in (("plain", plain), ("verify", p)):
+            out = pr.predict(view.rgb, LINEMOD_K, bbox=bbox)
+            assert out.obj == int(p.db.obj[t])
+            err = np.degrees(quaternion_angle_np(matrix_to_quaternion(np.asarray(out.R)), matrix_to_quaternion(R)))
+            errors.setdefault(name, []).append(err)
+            # 32 px boxes quantise the distance: the plain match is 3.1-3.3 cm off here too.
+            assert np.linalg.norm(np.asarray(out.t) - X) < 0.04, (name, out.t, X)
+        assert len(out.alternatives) == p.k - 1
+    assert max(errors["verify"]) < 6 and min(errors["plain"]) > 9, errors
+    with pytest.raises(ValueError, match=r"needs box crops \(data.crop=box\), not centre"):
+        Predictor.from_run(runs[0], overrides=[f"paths.cache_dir={cache}", "retrieval.verify=edges"])
+
+
 def test_bad_inputs_name_the_problem(runs):
     rgbd, rgb, cache = runs
     p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])

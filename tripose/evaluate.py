@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 
 from tripose.analysis.plots import angle_error_histogram, confusion_matrix, save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
-from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs, template_shapes
+from tripose.metrics.evaluation import edge_inputs, edge_templates, evaluate_descriptors, gate_inputs, template_shapes
 from tripose.metrics.retrieval import AngularAccuracy
 from tripose.retrieval.embed import embed_rolled
 from tripose.run.bop_export import export_bop
@@ -84,7 +84,8 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     settings = retrieval_settings(cfg)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
-                              f_rolled=rolled, **gate_inputs(template_shapes(db, settings), test.box_aspect()))
+                              f_rolled=rolled, **gate_inputs(template_shapes(db, settings), test.box_aspect()),
+                              **edge_inputs(edge_templates(db, settings), test.rgb))
     metrics, res, index = dict(ev.metrics), ev.matches, ev.index
     if export == "bop":
         metrics.update(export_bop(cfg, dm, net, bf16, index, out_dir, detections))

@@ -33,6 +33,7 @@ from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match, merge_rolled
+from tripose.retrieval.verify import EdgeTemplates, response_maps, verify
 
 
 @dataclass
@@ -103,6 +104,9 @@ class Predictor:
         inplane_tta: in-plane test variants, degrees (``retrieval.inplane_tta``; box crops): each
             box's crop is also matched rolled by these angles and the most confident variant
             answers, its rotation and the template's centre offset rolled back.
+        verify, verify_k, verify_rolls: the gradient verification (``retrieval.verify``; box
+            crops): the nearest ``verify_k`` templates, each also rolled by ``verify_rolls``
+            degrees, are re-ranked by their edges against the crop's (:mod:`tripose.retrieval.verify`).
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
@@ -111,7 +115,8 @@ class Predictor:
         self, net: nn.Module, fmt: InputFormat, db: SampleSet, names: Sequence[str], size: int, k: int = 5,
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
-        aspect_tol: float | None = None, inplane_tta: Sequence[float] = (),
+        aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
+        verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0),
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -128,6 +133,15 @@ class Predictor:
         rolled = rolled_mask_shapes(db.object_mask(), self.inplane_tta)
         self.db_aspect_rolled = [a if aspect_tol is not None else None for a, _ in rolled]
         self.db_scale_rolled = [g for _, g in rolled]
+        self.verify, self.verify_k, self.edges = verify, int(verify_k), None
+        if verify is not None:
+            if crop != "box":
+                raise ValueError(f"retrieval.verify={verify} in the Predictor needs box crops (data.crop=box), not {crop}")
+            self.edges = EdgeTemplates.from_patches(db.rgb, db.object_mask(), verify_rolls)
+            # Per verification roll a, the templates' box growth when rolled by a (a rolled
+            # template answers; the crop's scale follows its box, as for the in-plane variants).
+            angles = [a for a in self.edges.rolls.tolist() if a]
+            self.verify_grow = dict(zip(angles, (g for _, g in rolled_mask_shapes(db.object_mask(), [-np.degrees(a) for a in angles]))))
         self.device = resolve_device(device)
         self.net, self.fmt, self.db, self.names, self.size = net.eval().to(self.device), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
@@ -178,7 +192,8 @@ class Predictor:
         return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
-                   inplane_tta=tuple(r.get("inplane_tta") or ()))
+                   inplane_tta=tuple(r.get("inplane_tta") or ()), verify=r.get("verify"),
+                   verify_k=int(r.get("verify_k", 50)), verify_rolls=tuple(r.get("verify_rolls", (-10, -5, 5, 10)) or ()))
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
@@ -186,16 +201,23 @@ class Predictor:
         return embed(self.net, [x[i: i + 512] for i in range(0, len(x), 512)], self.bf16)
 
     def match_inputs(self, x: torch.Tensor, k: int | None = None, boxes: Sequence[Sequence[float]] | None = None,
-                     db_aspect: torch.Tensor | None = None) -> Matches:
+                     db_aspect: torch.Tensor | None = None, rgb: torch.Tensor | None = None) -> Matches:
         """Matches (B, C, S, S) prepared inputs; rotations in the patch's on-axis frame. ``boxes``:
         the B detection boxes [x, y, w, h], for the box-shape gate (``aspect_tol``), against the
-        templates' shapes (``db_aspect``: rolled ones for a rolled variant; default their own)."""
+        templates' shapes (``db_aspect``: rolled ones for a rolled variant; default their own).
+        ``rgb``: the (B, 3, S, S) crops' colour in [0, 1], which the verification needs."""
         gate = None
         if self.aspect_tol is not None and boxes is not None:
             shapes = self.db_aspect if db_aspect is None else db_aspect
             gate = (box_log_aspect(boxes).repeat_interleave(len(x) // len(boxes)), shapes)
-        return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote,
-                     aspect=gate, aspect_tol=self.aspect_tol)
+        if self.edges is None:
+            return match(self.index, self.db.obj, self.db.q, self.describe(x), k or self.k, self.refine, vote=self.vote,
+                         aspect=gate, aspect_tol=self.aspect_tol)
+        if rgb is None:
+            raise ValueError("retrieval.verify needs the crops' colour: pass rgb to match_inputs")
+        m = match(self.index, self.db.obj, self.db.q, self.describe(x), max(k or self.k, self.verify_k),
+                  aspect=gate, aspect_tol=self.aspect_tol)
+        return verify(m, self.db.obj, self.db.q, self.edges, response_maps(rgb), keep=k or self.k)
 
     # --- images -------------------------------------------------------------------------------
     def _check(self, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -386,7 +408,9 @@ class Predictor:
                 focal = float(self.db.focal[best]) / float(grow[i][best]) if roll[i] else float(self.db.focal[best])
                 X = translation_from_template(cut.Rc, cut.focal, centre, focal)
                 if answers[i] is None or float(m.distance[i]) < answers[i][0]:
-                    answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X, float(roll[i]))
+                    # The verification's alternatives are templates as stored: not rolled back.
+                    alt_roll = 0.0 if self.edges is not None else float(roll[i])
+                    answers[i] = (float(m.distance[i]), _row(m, i), cut.Rc, X, alt_roll)
                 zs[i] = float(np.linalg.norm(X))
         return [self._prediction(m, Rc, X, a) for _, m, Rc, X, a in answers]
 
@@ -395,6 +419,12 @@ class Predictor:
         """The crops' matches, most confident of the plain and the rolled variants (rotations
         rolled back); (B,) the winning roll per crop, radians (0: the plain crop); and per crop
         the (N,) growth of the templates' boxes rolled back by it (None for the plain crop)."""
+        if self.edges is not None:
+            m = self.match_inputs(self.fmt(rgb, depth), boxes=boxes, rgb=rgb)
+            # The answer is its template rolled by m.roll: in this method's terms, a variant
+            # rolled by -m.roll (its centre offset and box growth follow from that).
+            rolls = m.roll.tolist()
+            return m, -np.array(rolls), [self.verify_grow[a] if a else None for a in rolls]
         m = self.match_inputs(self.fmt(rgb, depth), boxes=boxes)
         if not self.inplane_tta:
             return m, np.zeros(len(rgb)), [None] * len(rgb)
@@ -432,4 +462,4 @@ class Predictor:
 def _row(m: Matches, i: int) -> Matches:
     """Query ``i`` of a batch of matches, as a batch of one."""
     return Matches(obj=m.obj[i: i + 1], q=m.q[i: i + 1], distance=m.distance[i: i + 1], neighbours=m.neighbours[i: i + 1],
-                   distances=m.distances[i: i + 1], best=m.best[i: i + 1])
+                   distances=m.distances[i: i + 1], best=m.best[i: i + 1], roll=None if m.roll is None else m.roll[i: i + 1])

@@ -29,7 +29,7 @@ from tripose.data.patches import InputFormat
 from tripose.data.samples import SampleSet
 from tripose.data.triplets import nearest_templates
 from tripose.geometry.quaternion import quaternion_angle, quaternion_to_matrix
-from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs, template_shapes
+from tripose.metrics.evaluation import edge_inputs, edge_templates, evaluate_descriptors, gate_inputs, template_shapes
 from tripose.metrics.pose import retrieval_metrics, symmetric_angle_error
 from tripose.retrieval.aspect import mask_log_aspect
 from tripose.retrieval.embed import embed, embed_rolled
@@ -105,16 +105,17 @@ def ladder(
     index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
     shapes = template_shapes(db, retrieval)  # the gate's template side, the same for every rung
+    edges = edge_templates(db, retrieval)  # and the verification's
 
     def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, gt_q: torch.Tensor,
              shape: torch.Tensor) -> Matches:
-        # Matched as the run's test matches: its in-plane variants and box-shape gate too
+        # Matched as the run's test matches: its in-plane variants, box-shape gate and verification too
         # (``shape``: each query's box, log(w/h)).
         f = embed(net, _inputs(fmt, rgb, depth), bf16)
         # Rolled from 8-bit colour, as tripose.evaluate rolls the stored crops.
         rolled = embed_rolled(net, fmt, (rgb * 255).round().to(torch.uint8), depth, mask, retrieval.inplane_tta, bf16)
         ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index,
-                                  f_rolled=rolled, **gate_inputs(shapes, shape))
+                                  f_rolled=rolled, **gate_inputs(shapes, shape), **edge_inputs(edges, rgb))
         rows[name] = _columns(ev.metrics)
         return ev.matches
 

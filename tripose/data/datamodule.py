@@ -171,7 +171,8 @@ class TripletBatches(IterableDataset):
 class EvalBatches(Dataset):
     """A sample set in chunks of ``batch``: ``x`` (b, C, S, S), ``obj`` (b,), ``q`` (b, 4),
     ``aspect`` (b,) their boxes' ``log(w/h)`` (:meth:`SampleSet.box_aspect`, for the retrieval's
-    box-shape gate) and ``index`` (b,), the samples' positions in the set.
+    box-shape gate), ``index`` (b,), the samples' positions in the set, and ``rgb`` (b, 3, S, S)
+    uint8 and ``mask`` (b, 1, S, S) bool object pixels, for the retrieval's gradient verification.
 
     With ``world > 1`` this process gets the ``rank``-th of ``world`` contiguous, near-equal
     shards of the set (without the padding a ``DistributedSampler`` would repeat): the queries'
@@ -197,7 +198,7 @@ class EvalBatches(Dataset):
         sl = slice(lo, min(lo + self.batch, self.stop))
         x = self.fmt(self.s.rgb[sl].float() / 255, self.s.depth[sl].float())
         return {"x": x, "obj": self.s.obj[sl], "q": self.s.q[sl], "aspect": self.aspect[sl],
-                "index": torch.arange(sl.start, sl.stop)}
+                "index": torch.arange(sl.start, sl.stop), "rgb": self.s.rgb[sl], "mask": self.s.object_mask()[sl]}
 
 
 class TriposeDataModule(L.LightningDataModule):

@@ -4,6 +4,7 @@ from __future__ import annotations
 import logging
 import warnings
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import lightning as L
 import torch
@@ -80,7 +81,9 @@ class TriposeModule(L.LightningModule):
     # --- evaluation: loader 0 = templates, loader 1 = queries --------------------------------
     def _eval_step(self, batch: dict[str, torch.Tensor], dataloader_idx: int) -> None:
         out = {"f": self.net(batch["x"]).float().cpu(), "obj": batch["obj"].cpu(), "q": batch["q"].cpu()}
-        for k in ("index", "aspect"):
+        # The colour and masks only where the test's verification needs them (memory).
+        keys = ("index", "aspect", "rgb", "mask") if self.retrieval.verify is not None else ("index", "aspect")
+        for k in keys:
             if k in batch:
                 out[k] = batch[k].cpu()
         self._eval.setdefault(dataloader_idx, []).append(out)
@@ -101,8 +104,16 @@ class TriposeModule(L.LightningModule):
         # The box-shape gate, like the in-plane variants, is for test queries: validation picks the
         # epoch on what the descriptors alone match.
         aspect = (qs["aspect"], db["aspect"]) if prefix == "test" and "aspect" in qs and "aspect" in db else None
-        ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], self.retrieval,
-                                  self.names or None, prefix, self.symmetries, aspect=aspect)
+        settings, edges = self.retrieval, None
+        if prefix == "test" and settings.verify is not None:  # the gradient verification: test queries too
+            from tripose.retrieval.verify import EdgeTemplates, response_maps
+
+            edges = (EdgeTemplates.from_patches(db["rgb"], db["mask"], settings.verify_rolls),
+                     response_maps(qs["rgb"].float() / 255))
+        elif settings.verify is not None:  # validation matches the descriptors alone
+            settings = replace(settings, verify=None)
+        ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], settings,
+                                  self.names or None, prefix, self.symmetries, aspect=aspect, edges=edges)
         m, res = ev.metrics, ev.matches
         self.last_metrics = m
         self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,

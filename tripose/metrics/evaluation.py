@@ -37,6 +37,7 @@ def evaluate_descriptors(
     names: Sequence[str] | None = None, prefix: str = "test", symmetries: Sequence[torch.Tensor] | None = None,
     index: Index | None = None, f_rolled: Sequence[tuple[float, torch.Tensor]] = (),
     aspect: tuple[torch.Tensor, torch.Tensor] | None = None, rolled_db_aspect: Sequence[torch.Tensor] = (),
+    edges: tuple | None = None,
 ) -> Evaluation:
     """Matches query descriptors against the templates and computes the figures.
 
@@ -56,12 +57,14 @@ def evaluate_descriptors(
         rolled_db_aspect: per ``f_rolled`` variant, (N,) the templates' ``log(w/h)`` rolled back
             by its angle (:func:`tripose.retrieval.aspect.rolled_mask_log_aspects`); without
             them, the variants are gated on the plain templates' shapes.
+        edges: (the templates' :class:`~tripose.retrieval.verify.EdgeTemplates`, the queries'
+            response maps), for ``settings.verify`` (:func:`edge_inputs`).
     """
     if index is None:
         if f_db is None:
             raise ValueError("evaluate_descriptors needs the template descriptors or their index")
         index = settings.index(f_db)
-    m = settings.match(index, db_obj, db_q, f_q, aspect)
+    m = settings.match(index, db_obj, db_q, f_q, aspect, edges)
     if f_rolled:
         shapes = list(rolled_db_aspect) or [None] * len(f_rolled)
         if len(shapes) != len(f_rolled):
@@ -89,3 +92,25 @@ def gate_inputs(shapes: tuple[torch.Tensor, list[torch.Tensor]] | None, q_aspect
     if shapes is None:
         return {}
     return {"aspect": (q_aspect, shapes[0]), "rolled_db_aspect": shapes[1]}
+
+
+def edge_templates(db, settings: RetrievalSettings):
+    """The templates' side of ``settings.verify``, computed once per template set (``db``: a
+    :class:`tripose.data.samples.SampleSet`): their :class:`~tripose.retrieval.verify.EdgeTemplates`
+    at every roll of ``settings.verify_rolls``; None when ``settings`` does not verify."""
+    if settings.verify is None:
+        return None
+    from tripose.retrieval.verify import EdgeTemplates
+
+    return EdgeTemplates.from_patches(db.rgb, db.object_mask(), settings.verify_rolls)
+
+
+def edge_inputs(templates, q_rgb: torch.Tensor) -> dict:
+    """:func:`evaluate_descriptors`' ``edges`` keyword from :func:`edge_templates` and the queries'
+    (Q, 3, S, S) colour (uint8, or float in [0, 1]); nothing without a verification."""
+    if templates is None:
+        return {}
+    from tripose.retrieval.verify import response_maps
+
+    rgb = q_rgb.float() / 255 if q_rgb.dtype == torch.uint8 else q_rgb.float()
+    return {"edges": (templates, response_maps(rgb))}

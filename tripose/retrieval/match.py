@@ -8,6 +8,8 @@ other side of a symmetric object, say) are left out, since averaging across them
 that none of them supports. With ``vote``, the object is the one the top-k favour (inverse
 distance weights), not the top-1's alone. With ``aspect_tol``, the neighbours are the nearest
 templates whose silhouette box has the detection box's shape (:mod:`tripose.retrieval.aspect`).
+With ``verify="edges"``, the nearest ``verify_k`` are re-ranked by how well their image gradients
+line up with the query's, and the best answers (:mod:`tripose.retrieval.verify`).
 """
 from __future__ import annotations
 
@@ -35,6 +37,8 @@ class Matches:
         distances: (Q, k) their squared distances.
         best: (Q,) the template the answer comes from: the nearest, or with a vote the nearest
             of the voted object (its pose, and its box for the Predictor's translation).
+        roll: (Q,) radians: the answer is ``best``'s pose rolled in-plane by this much (the
+            verification's rolls, :mod:`tripose.retrieval.verify`); None: not rolled.
     """
 
     obj: torch.Tensor
@@ -43,6 +47,7 @@ class Matches:
     neighbours: torch.Tensor
     distances: torch.Tensor
     best: torch.Tensor | None = None
+    roll: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.best is None:  # the answer's template: the nearest, unless a vote chose another object
@@ -66,18 +71,34 @@ class RetrievalSettings:
     #: The largest ``|log(w/h)|`` difference between a query's detection box and a candidate
     #: template's silhouette box (None: no gate; :mod:`tripose.retrieval.aspect`).
     aspect_tol: float | None = None
+    #: Re-rank the nearest ``verify_k`` templates by their gradients against the query's colour
+    #: (:mod:`tripose.retrieval.verify`): None, or ``"edges"``. It picks object and pose itself,
+    #: each template also tried rolled by ``verify_rolls`` (degrees), so ``refine``, ``vote`` and
+    #: ``inplane_tta`` are not combined with it (the config check says so).
+    verify: str | None = None
+    verify_k: int = 50
+    verify_rolls: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
 
     def index(self, descriptors: torch.Tensor) -> Index:
         """The templates' index under these settings; ``descriptors`` (N, D)."""
         return Index(descriptors, self.backend, self.kind)
 
     def match(self, index: Index, db_obj: torch.Tensor, db_q: torch.Tensor, queries: torch.Tensor,
-              aspect: tuple[torch.Tensor, torch.Tensor] | None = None) -> Matches:
+              aspect: tuple[torch.Tensor, torch.Tensor] | None = None, edges=None) -> Matches:
         """:func:`match` under these settings; ``aspect`` = ((Q,) queries', (N,) templates'
-        ``log(w/h)``) applies ``aspect_tol`` (without it, or without a tolerance, no gate)."""
+        ``log(w/h)``) applies ``aspect_tol`` (without it, or without a tolerance, no gate).
+        ``edges`` = (the templates' :class:`~tripose.retrieval.verify.EdgeTemplates`, the queries'
+        (Q, ...) :func:`~tripose.retrieval.verify.response_maps`) is needed with ``verify``."""
         gate = aspect if self.aspect_tol is not None else None
-        return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote, aspect=gate,
-                     aspect_tol=self.aspect_tol)
+        if self.verify is None:
+            return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote, aspect=gate,
+                         aspect_tol=self.aspect_tol)
+        from tripose.retrieval.verify import verify  # verify builds on Matches: imported here, not at the top
+
+        if edges is None:
+            raise ValueError(f"retrieval.verify={self.verify} needs the templates' edge features and the queries' colour")
+        m = match(index, db_obj, db_q, queries, max(self.k, self.verify_k), aspect=gate, aspect_tol=self.aspect_tol)
+        return verify(m, db_obj, db_q, *edges, keep=self.k)
 
 
 def average_quaternions(q: torch.Tensor, w: torch.Tensor) -> torch.Tensor:

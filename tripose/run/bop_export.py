@@ -43,7 +43,9 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
                   device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),
-                  inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()))
+                  inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()), verify=cfg.retrieval.get("verify"),
+                  verify_k=int(cfg.retrieval.get("verify_k", 50)),
+                  verify_rolls=tuple(cfg.retrieval.get("verify_rolls", (-10, -5, 5, 10)) or ()))
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
     targets: dict[tuple[int, int], list[int]] = {}

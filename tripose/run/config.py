@@ -173,3 +173,20 @@ def validate_retrieval(cfg: DictConfig) -> None:
     tol = r.get("aspect_tol")
     if tol is not None and (isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > 0):
         raise ConfigError(f"retrieval.aspect_tol must be null or a positive |log(w/h)| difference (e.g. 0.26), got {tol!r}")
+    verify = r.get("verify")
+    if verify not in (None, "edges"):
+        raise ConfigError(f"retrieval.verify must be null or edges, got {verify!r}")
+    vk = r.get("verify_k", 50)
+    if isinstance(vk, bool) or not isinstance(vk, int) or vk < 1:
+        raise ConfigError(f"retrieval.verify_k must be an integer >= 1 (candidates re-ranked), got {vk!r}")
+    rolls = list(r.get("verify_rolls") or [])
+    if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and -180 < a < 180 for a in rolls):
+        raise ConfigError(f"retrieval.verify_rolls must list rolls in degrees within (-180, 180), got {rolls}")
+    if verify is not None:
+        # The verification picks the object and the pose itself, rolls included: the descriptor's
+        # own refinements would be overwritten or would compete with it.
+        clash = [f"retrieval.{key}" for key, on in (("refine", r.refine), ("vote", r.get("vote", False)),
+                                                     ("inplane_tta", bool(tta))) if on]
+        if clash:
+            raise ConfigError(f"retrieval.verify={verify} picks the object and pose itself; set "
+                              f"{', '.join(clash)} off (refine=false, vote=false, inplane_tta=[])")

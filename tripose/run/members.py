@@ -104,7 +104,7 @@ def ensemble_figures(cfg: DictConfig, dm, ckpt: str | Path, members: list[Path])
     ensemble (``members`` empty: the network alone), on ``dm``'s templates and test set (prepared),
     matched as ``tripose.evaluate`` matches: the ``retrieval`` group, its in-plane variants and
     box-shape gate included."""
-    from tripose.metrics.evaluation import evaluate_descriptors, gate_inputs, template_shapes
+    from tripose.metrics.evaluation import edge_inputs, edge_templates, evaluate_descriptors, gate_inputs, template_shapes
     from tripose.retrieval.embed import embed_rolled
     from tripose.run.builders import retrieval_settings
     from tripose.run.folders import cpu_bf16, load_ensemble
@@ -114,5 +114,6 @@ def ensemble_figures(cfg: DictConfig, dm, ckpt: str | Path, members: list[Path])
     f_db, f_q = dm.embed(net, "db", bf16), dm.embed(net, "test", bf16)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
-                              f_rolled=rolled, **gate_inputs(template_shapes(db, settings), test.box_aspect()))
+                              f_rolled=rolled, **gate_inputs(template_shapes(db, settings), test.box_aspect()),
+                              **edge_inputs(edge_templates(db, settings), test.rgb))
     return {**{k: float(v) for k, v in ev.metrics.items()}, "eval/networks": float(1 + len(members))}

@@ -1,0 +1,153 @@
+"""The gradient verification (retrieval.verify=edges): its similarity on made edges, and on real
+rendered templates rolled off the grid and pasted on clutter."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from tests.conftest import TINY_REAL, compose
+from tripose.augment.inplane import rotate_patches
+from tripose.geometry.quaternion import quaternion_angle, rotate_pose
+from tripose.retrieval.match import Matches
+from tripose.retrieval.verify import (
+    MIN_GRADIENT,
+    N_BINS,
+    EdgeTemplates,
+    colour_gradients,
+    gradient_features,
+    response_maps,
+    verify,
+)
+from tripose.run.config import ConfigError, validate
+
+
+def _step(size: int = 16, vertical: bool = True, channel: int = 0) -> torch.Tensor:
+    """(1, 3, S, S): one channel steps from 0 to 1 halfway across (vertical) or down."""
+    img = torch.zeros(1, 3, size, size)
+    if vertical:
+        img[0, channel, :, size // 2:] = 1.0
+    else:
+        img[0, channel, size // 2:, :] = 1.0
+    return img
+
+
+def test_gradients_take_the_strongest_channel_and_ignore_the_edges_polarity():
+    mag, theta = colour_gradients(_step(channel=1))
+    # A unit step: the two columns beside it see half a unit per pixel (Sobel, normalised).
+    assert mag[0, 5, 7].item() == pytest.approx(0.5) and mag[0, 5, 8].item() == pytest.approx(0.5)
+    assert mag[0, 5, 2].item() == 0.0
+    assert theta[0, 5, 7].item() == pytest.approx(0.0, abs=1e-6)  # the gradient points along x
+    dark_to_bright, bright_to_dark = colour_gradients(_step(vertical=False))[1], colour_gradients(1 - _step(vertical=False))[1]
+    assert dark_to_bright[0, 7, 5].item() == pytest.approx(math.pi / 2, abs=1e-6)
+    assert bright_to_dark[0, 7, 5].item() == pytest.approx(math.pi / 2, abs=1e-6)  # mod 180 deg
+    # A weaker step in another channel does not take over.
+    both = _step(channel=0) + 0.3 * _step(vertical=False, channel=2)
+    m2, t2 = colour_gradients(both)
+    assert m2[0, 7, 7].item() == pytest.approx(0.5, abs=0.02) and t2[0, 7, 7].item() == pytest.approx(0.0, abs=0.1)
+
+
+def test_a_feature_a_pixel_off_still_counts_within_the_spread():
+    img = _step()
+    size = img.shape[-1]
+    pos, valid = gradient_features(img, torch.ones(1, 1, size, size, dtype=torch.bool), n_features=8)
+    assert valid.any() and (pos[valid] // (size * size) == 0).all()  # bin 0: vertical edges
+    shifted = torch.roll(img, 1, dims=-1)
+    shifted[..., 0] = 0
+    t = EdgeTemplates(torch.zeros(1), pos[None], valid[None])
+    own, _ = t.scores(response_maps(img, spread=1), torch.zeros(1, 1, dtype=torch.long))
+    off1, _ = t.scores(response_maps(shifted, spread=1), torch.zeros(1, 1, dtype=torch.long))
+    off3, _ = t.scores(response_maps(shifted, spread=3), torch.zeros(1, 1, dtype=torch.long))
+    # A feature's bin centre is half a bin from an axis-aligned edge: cos(11.25 deg) is the top.
+    top = math.cos(math.pi / N_BINS / 2)
+    assert own.item() == pytest.approx(top) and off3.item() == pytest.approx(top)
+    assert off1.item() < 0.75 * top  # only the features on the column the shift still covers
+    # An edge at 90 degrees to the features scores cos(90 +- a bin's half-width) at most.
+    across = response_maps(_step(vertical=False), spread=3)
+    score, _ = t.scores(across, torch.zeros(1, 1, dtype=torch.long))
+    assert score.item() <= math.sin(math.pi / N_BINS / 2) + 1e-6
+    with pytest.raises(ValueError, match="verify_spread"):
+        response_maps(img, spread=2)
+
+
+@pytest.fixture(scope="module")
+def templates(tmp_path_factory):
+    """Real rendered templates of two toy objects (64 px, 15-degree in-plane steps)."""
+    from tripose.run.builders import build_datamodule
+
+    cache = tmp_path_factory.mktemp("verify")
+    cfg = compose(["data.num_objects=2", *TINY_REAL, "patch.size=64", "views.inplane=true", "patch.channels=[rgb]",
+                   f"paths.cache_dir={cache}"])
+    dm = build_datamodule(cfg)
+    dm.setup("test")
+    return dm.sets["db"]
+
+
+def test_verification_finds_the_template_and_roll_of_a_rolled_render_on_clutter(templates):
+    """A template's render rolled by 10 degrees (between the grid's 15-degree in-plane steps),
+    on coloured clutter: among the candidates given in a shuffled order, the verification answers
+    that template rolled by +10 degrees, which is the query's exact pose."""
+    db = templates
+    g = torch.Generator().manual_seed(0)
+    picks = torch.randperm(len(db), generator=g)[:12]
+    angle = torch.full((len(picks),), math.radians(10.0))
+    rgb, _, mask, _ = rotate_patches(db.rgb[picks], torch.ones(len(picks), 1, 64, 64), db.object_mask()[picks], angle)
+    clutter = torch.rand(len(picks), 3, 8, 8, generator=g).repeat_interleave(8, 2).repeat_interleave(8, 3)
+    query = torch.where(mask, rgb, clutter)
+    truth = rotate_pose(db.q[picks], angle)
+    edges = EdgeTemplates.from_patches(db.rgb, db.object_mask(), (-10.0, -5.0, 5.0, 10.0))
+    assert torch.allclose(edges.rolls, torch.deg2rad(torch.tensor([-10.0, -5.0, 0.0, 5.0, 10.0])))
+    # Candidates: every template of the query's object, in a random order, descriptor distances made up.
+    cand = torch.stack([torch.nonzero(db.obj == db.obj[p])[:, 0][torch.randperm(int((db.obj == db.obj[p]).sum()),
+                                                                                generator=g)] for p in picks])
+    m = Matches(obj=db.obj[cand[:, 0]], q=db.q[cand[:, 0]], distance=torch.zeros(len(picks)), neighbours=cand,
+                distances=torch.rand(cand.shape, generator=g))
+    v = verify(m, db.obj, db.q, edges, response_maps(query))
+    err = torch.rad2deg(quaternion_angle(v.q, truth))
+    assert (v.best == picks).float().mean() >= 0.9 and (err < 1.0).float().mean() >= 0.9, (v.best, picks, err)
+    # Where it answers with the query's own template, at the roll the query was given.
+    own = v.best == picks
+    assert ((v.roll[own] - math.radians(10.0)).abs() < 1e-6).float().mean() >= 0.9, v.roll
+    # The neighbours come back re-ordered, the answer's first, each with its own distance.
+    assert (v.neighbours[:, 0] == v.best).all()
+    for i in range(len(picks)):
+        assert v.distances[i, 0] == m.distances[i][m.neighbours[i] == v.best[i]][0]
+    # Missing candidates (-1, as the box-shape gate leaves) never answer.
+    holes = torch.where(torch.arange(cand.shape[1]) < 3, cand, torch.full_like(cand, -1))
+    vh = verify(Matches(m.obj, m.q, m.distance, holes, m.distances), db.obj, db.q, edges, response_maps(query))
+    assert (vh.best[:, None] == holes[:, :3]).any(1).all()
+
+
+def test_template_features_stay_on_the_silhouette(templates):
+    db = templates
+    pos, valid = gradient_features(db.rgb[:20].float() / 255, db.object_mask()[:20])
+    size = db.rgb.shape[-1]
+    pix = pos % (size * size)
+    near = torch.nn.functional.max_pool2d(db.object_mask()[:20].float(), 3, 1, 1).reshape(20, -1) > 0
+    assert valid.sum(1).min() >= 16  # a rendered object has edges
+    assert near.gather(1, pix)[valid].all()
+    mag, _ = colour_gradients(db.rgb[:20].float() / 255)
+    assert (mag.reshape(20, -1).gather(1, pix)[valid] > MIN_GRADIENT).all()
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["retrieval.verify=lines"], r"retrieval.verify must be null or edges, got 'lines'"),
+    (["retrieval.verify=edges", "retrieval.verify_k=0"], r"retrieval.verify_k must be an integer >= 1"),
+    (["retrieval.verify=edges", "retrieval.verify_rolls=[200]"], r"retrieval.verify_rolls must list rolls"),
+    (["retrieval.verify=edges", "retrieval.k=5", "retrieval.refine=true"], r"set retrieval.refine off"),
+    (["retrieval.verify=edges", "retrieval.inplane_tta=[-7.5,7.5]"], r"set retrieval.inplane_tta off"),
+])
+def test_verification_settings_are_checked(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(compose(overrides))
+
+
+def test_the_settings_refuse_to_verify_without_the_queries_colour():
+    from tripose.retrieval.index import Index
+    from tripose.retrieval.match import RetrievalSettings
+
+    s = RetrievalSettings(verify="edges", verify_k=3)
+    idx = Index(torch.randn(10, 4), "torch")
+    with pytest.raises(ValueError, match="needs the templates' edge features"):
+        s.match(idx, torch.zeros(10, dtype=torch.long), torch.tensor([[1.0, 0, 0, 0]]).repeat(10, 1), torch.randn(2, 4))

@@ -1,0 +1,208 @@
+"""Verifying a query's candidate templates by their image gradients (``retrieval.verify=edges``).
+
+The descriptor finds the right object and the right neighbourhood of poses far more often than
+it puts the right template first: on real photos the clutter, the exposure and the scans'
+texture move a descriptor more than a few degrees of rotation do. The outline of the object and
+its inner edges are what the photo and the render share best, so the nearest ``verify_k``
+templates are re-ranked by how well their strongest gradients line up with the query's.
+
+The similarity is LINE-2D's (Hinterstoisser et al., "Gradient Response Maps for Real-Time
+Detection of Texture-Less Objects", TPAMI 2012), at patch scale:
+
+- each pixel's gradient is the one of the colour channel where it is strongest; its orientation
+  is taken modulo 180 degrees (an outline is the same edge whether the object is darker or
+  brighter than what is behind it) and quantised into :data:`N_BINS` bins;
+- a template keeps up to ``n_features`` of its strongest gradients on and just around its
+  silhouette, spread out by a non-maximum suppression;
+- the query's response to a bin at a pixel is the best ``|cos|`` between that bin and the
+  query's orientations within a ``spread`` x ``spread`` neighbourhood (strong gradients only), so
+  a feature one or two pixels off still counts;
+- a template's score is the mean response over its features, in [0, 1].
+
+The template grid's in-plane step (15 deg) is coarse for the edges, so each template is also
+scored rolled by the ``rolls``: a template rolled by ``a`` shows its pose rolled by ``a``
+(:func:`tripose.augment.inplane.rotate_patches`' convention), which becomes the answer when
+that roll scores best.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from tripose.augment.inplane import rotate_patches
+from tripose.geometry.quaternion import rotate_pose
+from tripose.retrieval.match import Matches
+
+#: Orientation bins over [0, pi).
+N_BINS = 8
+#: The smallest gradient that counts, in colour units (of [0, 1]) per pixel: below it the
+#: orientation is the sensor's noise, not an edge.
+MIN_GRADIENT = 0.02
+_CENTRES = (torch.arange(N_BINS, dtype=torch.float32) + 0.5) * math.pi / N_BINS
+
+
+def colour_gradients(rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each pixel's strongest colour gradient.
+
+    Args:
+        rgb: (B, 3, S, S) colour in [0, 1].
+
+    Returns:
+        (B, S, S) magnitude (colour units per pixel) and (B, S, S) orientation in [0, pi).
+    """
+    if rgb.ndim != 4 or rgb.shape[1] != 3:
+        raise ValueError(f"colour_gradients expects (B, 3, S, S) colour, got {tuple(rgb.shape)}")
+    p = F.pad(rgb.float(), (1, 1, 1, 1), mode="replicate")
+    # Sobel by shifted differences (a unit ramp gives 1).
+    dx = p[..., 2:] - p[..., :-2]  # (B, 3, S + 2, S)
+    dy = p[..., 2:, :] - p[..., :-2, :]  # (B, 3, S, S + 2)
+    gx = (dx[..., :-2, :] + 2 * dx[..., 1:-1, :] + dx[..., 2:, :]) / 8
+    gy = (dy[..., :-2] + 2 * dy[..., 1:-1] + dy[..., 2:]) / 8
+    sq = gx * gx + gy * gy  # (B, 3, S, S) squared magnitude per channel
+    # The strongest channel by two comparisons: an argmax over three planes is several times slower.
+    best, bx, by = sq[:, 0], gx[:, 0], gy[:, 0]
+    for ch in (1, 2):
+        up = sq[:, ch] > best
+        best, bx, by = torch.where(up, sq[:, ch], best), torch.where(up, gx[:, ch], bx), torch.where(up, gy[:, ch], by)
+    return best.sqrt(), torch.atan2(by, bx) % math.pi
+
+
+def response_maps(rgb: torch.Tensor, spread: int = 3) -> torch.Tensor:
+    """The queries' response to each orientation bin (LINE-2D's spread response maps).
+
+    Args:
+        rgb: (Q, 3, S, S) colour in [0, 1].
+        spread: side of the neighbourhood (odd) over which an orientation counts.
+
+    Returns:
+        (Q, N_BINS * S * S) responses in [0, 1], bin-major: bin ``b`` at pixel (y, x) is at
+        ``b * S * S + y * S + x``.
+    """
+    if spread < 1 or spread % 2 == 0:
+        raise ValueError(f"retrieval.verify_spread must be an odd number >= 1, got {spread}")
+    mag, theta = colour_gradients(rgb)
+    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs() * (mag[:, None] > MIN_GRADIENT)
+    return F.max_pool2d(sim, spread, 1, spread // 2).reshape(len(rgb), -1)
+
+
+def gradient_features(rgb: torch.Tensor, mask: torch.Tensor, n_features: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each template's strongest gradients on and around its silhouette.
+
+    Args:
+        rgb: (N, 3, S, S) colour in [0, 1]; mask: (N, 1, S, S) bool silhouette.
+        n_features: features kept per template (fewer where it has fewer strong gradients).
+
+    Returns:
+        (N, n) int64 positions in :func:`response_maps`' layout and (N, n) bool: which are real.
+    """
+    mag, theta = colour_gradients(rgb)
+    n, size = mag.shape[0], mag.shape[-1]
+    # The outline's own gradient lies on the silhouette's border pixels and the one outside it.
+    near = F.max_pool2d(mask.float(), 3, 1, 1)[:, 0] > 0
+    mag = mag * near
+    # A 5x5 non-maximum suppression spreads the features over the outline instead of bunching
+    # them on its strongest stretch.
+    peak = (mag == F.max_pool2d(mag[:, None], 5, 1, 2)[:, 0]) & (mag > MIN_GRADIENT)
+    k = min(n_features, size * size)
+    val, pos = (mag * peak).reshape(n, -1).topk(k, dim=1)
+    bins = (theta.reshape(n, -1).gather(1, pos) / (math.pi / N_BINS)).long().clamp_(0, N_BINS - 1)
+    return bins * size * size + pos, val > 0
+
+
+@dataclass(frozen=True)
+class EdgeTemplates:
+    """The templates' gradient features, for every in-plane roll tried.
+
+    Attributes:
+        rolls: (R,) roll angles, radians (0 for the templates as rendered).
+        positions: (R, N, n) feature positions (:func:`gradient_features`).
+        valid: (R, N, n) bool.
+    """
+
+    rolls: torch.Tensor
+    positions: torch.Tensor
+    valid: torch.Tensor
+
+    @classmethod
+    def from_patches(cls, rgb: torch.Tensor, mask: torch.Tensor, rolls_deg: Sequence[float] = (0.0,),
+                     n_features: int = 64, chunk: int = 1024) -> EdgeTemplates:
+        """Features of ``rgb`` (N, 3, S, S) uint8 templates with their (N, 1, S, S) bool
+        silhouettes, rolled by each of ``rolls_deg`` (degrees; 0 is always included)."""
+        if rgb.ndim != 4 or rgb.shape[1] != 3 or mask.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
+            raise ValueError(f"EdgeTemplates needs (N, 3, S, S) colour and (N, 1, S, S) masks, got "
+                             f"{tuple(rgb.shape)} and {tuple(mask.shape)}")
+        rolls = sorted({0.0, *map(float, rolls_deg)})
+        pos, valid = [], []
+        for deg in rolls:
+            p_r, v_r = [], []
+            for i in range(0, len(rgb), chunk):
+                c, m = rgb[i:i + chunk], mask[i:i + chunk].bool()
+                if deg:
+                    angle = torch.full((len(c),), math.radians(deg))
+                    c, _, m, _ = rotate_patches(c, torch.ones(len(c), 1, *c.shape[2:]), m, angle)
+                else:
+                    c = c.float() / 255 if c.dtype == torch.uint8 else c.float()
+                p, v = gradient_features(c, m, n_features)
+                p_r.append(p)
+                v_r.append(v)
+            pos.append(torch.cat(p_r))
+            valid.append(torch.cat(v_r))
+        return cls(torch.deg2rad(torch.tensor(rolls)), torch.stack(pos), torch.stack(valid))
+
+    def __len__(self) -> int:
+        return self.positions.shape[1]
+
+    def scores(self, response: torch.Tensor, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each candidate's best score over the rolls, and that roll.
+
+        Args:
+            response: (Q, N_BINS * S * S) the queries' :func:`response_maps`.
+            candidates: (Q, C) template indices (-1: none; it scores -1).
+
+        Returns:
+            (Q, C) scores in [0, 1] (-1 for missing candidates) and (Q, C) roll angles, radians.
+        """
+        if len(response) != len(candidates):
+            raise ValueError(f"{len(response)} query response maps for {len(candidates)} candidate rows")
+        ok = candidates >= 0
+        c = candidates.clamp(min=0)
+        best = torch.full(candidates.shape, -1.0)
+        roll = torch.zeros(candidates.shape)
+        for r, angle in enumerate(self.rolls.tolist()):
+            pos, valid = self.positions[r][c], self.valid[r][c]  # (Q, C, n)
+            got = response.gather(1, pos.reshape(len(c), -1)).reshape(pos.shape)
+            s = (got * valid).sum(2) / valid.sum(2).clamp(min=1)
+            up = ok & (s > best)
+            best = torch.where(up, s, best)
+            roll = torch.where(up, torch.tensor(angle), roll)
+        return best, roll
+
+
+def verify(matches: Matches, db_obj: torch.Tensor, db_q: torch.Tensor, templates: EdgeTemplates,
+           response: torch.Tensor, keep: int | None = None) -> Matches:
+    """Re-ranks each query's neighbours by their gradient score; the best one answers.
+
+    Args:
+        matches: the descriptor's matches, whose ``neighbours`` are the candidates.
+        db_obj: (N,) template objects; db_q: (N, 4) template rotations.
+        templates: the templates' :class:`EdgeTemplates` (the same N templates).
+        response: (Q, N_BINS * S * S) the queries' :func:`response_maps`.
+        keep: neighbours kept in the answer (the best ``keep`` by score; None: all).
+
+    Returns:
+        :class:`Matches` whose answer is the best-scoring candidate at its best roll; the
+        neighbours are re-ordered by score, best first; ``distance`` stays the descriptor's
+        distance to the answer's template; ``roll`` is the answer's roll.
+    """
+    if len(templates) != len(db_obj):
+        raise ValueError(f"edge features of {len(templates)} templates for {len(db_obj)} templates")
+    score, roll = templates.scores(response, matches.neighbours)
+    order = torch.sort(score, dim=1, descending=True, stable=True).indices[:, :keep]
+    nb, nd = matches.neighbours.gather(1, order), matches.distances.gather(1, order)
+    best, angle = nb[:, 0].clamp(min=0), roll.gather(1, order[:, :1])[:, 0]
+    q = rotate_pose(db_q[best], angle)
+    return Matches(obj=db_obj[best], q=q, distance=nd[:, 0], neighbours=nb, distances=nd, best=best, roll=angle)
