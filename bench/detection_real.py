@@ -9,7 +9,10 @@ what the templates show). Two figures: each detection alone (one ``predict`` cal
 frame's detections in one call, per detection; both again as ``+experiment=lmo_colour`` matches:
 two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refine vote``, the
 in-plane variants (each crop also rolled by +-7.5 deg: three network passes) and the box-shape
-gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10).
+gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10); and as
+``+experiment=lmo_synthetic`` matches: one network, the gate at 0.32, and the gradient
+verification of the nearest 50 templates at five rolls (``retrieval.verify=edges``). The network
+runs in the machine's training precision (bf16 autocast where the CPU has bf16 units, else fp32).
 
 ``python -m bench.detection_real``
 """
@@ -28,6 +31,7 @@ from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet
 from tripose.models.ensemble import DescriptorEnsemble
 from tripose.predictor import Predictor
+from tripose.run.config import cpu_precision
 from tripose.run.runtime import keep_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,10 +67,15 @@ def main(max_frames: int = 100) -> dict:
     # (members=2), k=10 refine vote, the in-plane variants, the box-shape gate.
     plain = {"k": 5}
     preset = {"k": 10, "refine": True, "vote": True, "aspect_tol": 0.26, "inplane_tta": (-7.5, 7.5)}
-    for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset)):
+    synthetic = {"k": 10, "aspect_tol": 0.32, "verify": "edges", "verify_k": 50, "verify_rolls": (-10, -5, 5, 10)}
+    bf16 = cpu_precision().startswith("bf16")
+    out["precision"] = "bf16" if bf16 else "fp32"
+    for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset), ("verify_", 1, synthetic)):
         nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
         net = nets[0] if members == 1 else DescriptorEnsemble(nets)
-        p = Predictor(net, fmt, db, src.names, size, bf16=True, crop="box", device="cpu", **how)
+        t0 = time.perf_counter()
+        p = Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", **how)
+        out[f"{tag}load_s"] = time.perf_counter() - t0
         ms, per = _time_detections(p, frames, images)
         out.update({f"{tag}one_median_ms": float(np.median(ms)), f"{tag}one_p90_ms": float(np.percentile(ms, 90)),
                     f"{tag}frame_batched_median_ms": float(np.median(per)),
@@ -97,7 +106,7 @@ def report(r: dict) -> str:
     verdict = "met" if r["one_median_ms"] <= TARGET_MS else "NOT met"
     return "\n".join([
         f"{r['detections']} GT boxes (visib >= 0.7) in {r['frames']} real LM-O frames, {r['templates']:,} templates, "
-        "model=wide, box crops, bf16:",
+        f"model=wide, box crops, {r.get('precision', 'bf16')}:",
         "",
         "| measure | median ms | p90 ms | target | verdict |", "|---|---|---|---|---|",
         f"| one detection per call (crop, network, search, translation) | {r['one_median_ms']:.2f} | {r['one_p90_ms']:.2f} "
@@ -110,7 +119,15 @@ def report(r: dict) -> str:
         f"{r['ensemble2_one_p90_ms']:.2f} | - | - |",
         f"| the preset's matching, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
         f"{r['ensemble2_frame_batched_p90_ms']:.2f} | - | - |",
-    ] if "ensemble2_one_median_ms" in r else []))
+    ] if "ensemble2_one_median_ms" in r else []) + ([
+        f"| `lmo_synthetic`'s matching (one network, gate 0.32, gradient verification of 50 templates x 5 rolls), one "
+        f"detection per call | {r['verify_one_median_ms']:.2f} | {r['verify_one_p90_ms']:.2f} | - | - |",
+        f"| `lmo_synthetic`'s matching, a frame's detections in one call, per detection | "
+        f"{r['verify_frame_batched_median_ms']:.2f} | {r['verify_frame_batched_p90_ms']:.2f} | - | - |",
+        "",
+        f"Predictor start-up with the verification (the templates' gradient features at 5 rolls): "
+        f"{r['verify_load_s']:.1f} s, against {r['load_s']:.1f} s without.",
+    ] if "verify_one_median_ms" in r else []))
 
 
 if __name__ == "__main__":

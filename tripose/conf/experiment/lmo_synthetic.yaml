@@ -4,8 +4,10 @@
 # Every real crop (visib >= 0.7) is a test crop, cut from its GT box as a detector would give it.
 # Cluttered scene crops (the object among the others on a textured ground, cut from its visible
 # box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.142 -> 0.182 on the real
-# crops. Test queries are matched k=10 refine vote, rolled by +-7.5 deg too, and gated by their box
-# shape at the scene crops' 99th percentile (0.32: no photo chose it, tripose-diagnose prints it).
+# crops. Test queries are gated by their box shape at the scene crops' 99th percentile (0.32: no
+# photo chose it, tripose-diagnose prints it), and the nearest 50 templates, each also rolled by
+# +-5 and +-10 deg, are re-ranked by their colour gradients against the crop's (retrieval.verify):
+# on two 40-epoch runs, acc_20 0.18 -> 0.42 and classification 0.64 -> 0.83 on the real crops.
 # `python -m tripose.train +experiment=lmo_synthetic data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -26,7 +28,7 @@ trainer:
   max_epochs: 150
 retrieval:
   k: 10
-  refine: true
-  vote: true
-  inplane_tta: [-7.5, 7.5]
   aspect_tol: 0.32
+  verify: edges
+  verify_k: 50
+  verify_rolls: [-10, -5, 5, 10]
