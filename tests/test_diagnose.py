@@ -66,6 +66,14 @@ def test_diagnose_writes_the_ladder(colour_run, tmp_path):
     assert sc["n"] == 6 and sc["aspect_tol_source"] == "scene crops" and 0 <= sc["aspect_tol_train_p99"] < 1
     assert "the 6 scene crops' boxes differ" in (tmp_path / "sc" / "ladder.md").read_text()
     assert (tmp_path / "d" / "worst_real_crops.png").stat().st_size > 1000
+    # Every rung is matched as the run's test would be: here with the gradient verification.
+    out = _diagnose([f"run_dir={run}", f"out={tmp_path / 'v'}", f"paths.cache_dir={cache}", "retrieval.verify=edges",
+                     "retrieval.verify_k=8"])
+    assert out.returncode == 0, out.stderr[-3000:]
+    ver = json.loads((tmp_path / "v" / "ladder.json").read_text())
+    assert "verify=edges verify_k=8 verify_rolls=[-10, -5, 5, 10]" in ver["protocol"]
+    vrows = {r["input"]: r for r in ver["rows"]}
+    assert abs(vrows["renders on black"]["classification"] - vrows["real crops"]["classification"]) <= 1 / 6 + 1e-9
 
 
 def test_diagnose_bad_inputs_say_what_is_wrong(colour_run, tmp_path):
