@@ -55,6 +55,23 @@ def _scene(p: Predictor, template: int, offset=(0.06, -0.04)):
     return view, bbox, obj, R, X
 
 
+def _rolled_view(p: Predictor, template: int, degrees: float):
+    """A 640x480 image of a template's object at its pose rolled in-plane by ``degrees``, off-axis."""
+    from tripose.data.toy import ToyObjects
+    from tripose.geometry.camera import ray_to_axis_rotation
+    from tripose.geometry.quaternion import rotate_pose
+
+    q = rotate_pose(p.db.q[template: template + 1].double(), torch.tensor([np.radians(degrees)], dtype=torch.float64))[0]
+    X = np.array([0.05, -0.03, 0.6])
+    R = ray_to_axis_rotation(X).T @ quaternion_to_matrix(q.numpy())
+    with Renderer(640, 480) as r:
+        r.set_mesh(ToyObjects(2, seed=0).meshes()[int(p.db.obj[template])])
+        view = r.render(LINEMOD_K, R, X)
+    ys, xs = np.nonzero(view.mask)
+    bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+    return view, bbox, R, X
+
+
 @pytest.mark.parametrize("offset", [(0.0, 0.0), (0.06, -0.04), (-0.12, 0.09)])
 def test_box_translation_from_the_right_template_recovers_the_centre(runs, offset):
     """The box-only translation as a pure function, given the right template (a stub match, no
@@ -177,8 +194,6 @@ def test_inplane_variants_recover_a_roll_between_templates(runs):
     in-plane): matched with +-15 deg variants, the rolled crop is the template itself, so the
     answer is that pose rolled back, translation included; without them it is 15 deg off (and its
     distance, from the wrong template's box scale, a few cm)."""
-    from tripose.geometry.quaternion import rotate_pose
-
     _, rgb, cache = runs
     plain = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
     tta = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "retrieval.inplane_tta=[-15,15]",
@@ -186,17 +201,7 @@ def test_inplane_variants_recover_a_roll_between_templates(runs):
     assert tta.inplane_tta == (-15.0, 15.0) and len(tta.db_aspect_rolled) == 2
     errors = {}
     for t in (3, 10):
-        q = rotate_pose(plain.db.q[t: t + 1].double(), torch.tensor([np.radians(-15.0)], dtype=torch.float64))[0]
-        from tripose.data.toy import ToyObjects
-        from tripose.geometry.camera import ray_to_axis_rotation
-
-        X = np.array([0.05, -0.03, 0.6])
-        R = ray_to_axis_rotation(X).T @ quaternion_to_matrix(q.numpy())
-        with Renderer(640, 480) as r:
-            r.set_mesh(ToyObjects(2, seed=0).meshes()[int(plain.db.obj[t])])
-            view = r.render(LINEMOD_K, R, X)
-        ys, xs = np.nonzero(view.mask)
-        bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        view, bbox, R, X = _rolled_view(plain, t, -15.0)
         for name, p in (("plain", plain), ("tta", tta)):
             out = p.predict(view.rgb, LINEMOD_K, bbox=bbox)
             assert out.obj == int(plain.db.obj[t])
@@ -212,24 +217,13 @@ def test_the_gradient_verification_recovers_a_roll_between_templates(runs):
     verified with the template rolls +-5/+-10 deg, the answer is that template rolled back to
     within 6 deg (at these 32 px patches a 5-degree roll step is near what the edges resolve),
     where the plain match is 10 deg off; the alternatives are plain templates of the candidates."""
-    from tripose.data.toy import ToyObjects
-    from tripose.geometry.camera import ray_to_axis_rotation
-    from tripose.geometry.quaternion import rotate_pose
-
     _, rgb, cache = runs
     plain = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
     p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "retrieval.verify=edges", "retrieval.verify_k=20"])
     assert p.verify == "edges" and p.verify_k == 20 and len(p.edges) == len(p.db)
     errors = {}
     for t in (3, 10):
-        q = rotate_pose(p.db.q[t: t + 1].double(), torch.tensor([np.radians(-10.0)], dtype=torch.float64))[0]
-        X = np.array([0.05, -0.03, 0.6])
-        R = ray_to_axis_rotation(X).T @ quaternion_to_matrix(q.numpy())
-        with Renderer(640, 480) as r:
-            r.set_mesh(ToyObjects(2, seed=0).meshes()[int(p.db.obj[t])])
-            view = r.render(LINEMOD_K, R, X)
-        ys, xs = np.nonzero(view.mask)
-        bbox = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
+        view, bbox, R, X = _rolled_view(p, t, -10.0)
         for name, pr in (("plain", plain), ("verify", p)):
             out = pr.predict(view.rgb, LINEMOD_K, bbox=bbox)
             assert out.obj == int(p.db.obj[t])

@@ -20,38 +20,11 @@ import torch
 from tripose.geometry.quaternion import quaternion_angle, rotate_pose
 from tripose.retrieval.aspect import aspect_allowed
 from tripose.retrieval.index import Index
+from tripose.retrieval.matches import Matches
+from tripose.retrieval.verify import verify
 
 #: Neighbours fetched per query before the box-shape gate keeps the first k allowed ones.
 GATE_FETCH = 256
-
-
-@dataclass(frozen=True)
-class Matches:
-    """Per query: the answer and its k alternatives.
-
-    Attributes:
-        obj: (Q,) predicted object index (the top-1's).
-        q: (Q, 4) predicted rotation (w, x, y, z): the top-1's, or the refined average.
-        distance: (Q,) squared descriptor distance to the top-1 (lower = more confident).
-        neighbours: (Q, k) template indices, nearest first.
-        distances: (Q, k) their squared distances.
-        best: (Q,) the template the answer comes from: the nearest, or with a vote the nearest
-            of the voted object (its pose, and its box for the Predictor's translation).
-        roll: (Q,) radians: the answer is ``best``'s pose rolled in-plane by this much (the
-            verification's rolls, :mod:`tripose.retrieval.verify`); None: not rolled.
-    """
-
-    obj: torch.Tensor
-    q: torch.Tensor
-    distance: torch.Tensor
-    neighbours: torch.Tensor
-    distances: torch.Tensor
-    best: torch.Tensor | None = None
-    roll: torch.Tensor | None = None
-
-    def __post_init__(self) -> None:
-        if self.best is None:  # the answer's template: the nearest, unless a vote chose another object
-            object.__setattr__(self, "best", self.neighbours[:, 0].clamp(min=0))
 
 
 @dataclass(frozen=True)
@@ -93,8 +66,6 @@ class RetrievalSettings:
         if self.verify is None:
             return match(index, db_obj, db_q, queries, self.k, self.refine, vote=self.vote, aspect=gate,
                          aspect_tol=self.aspect_tol)
-        from tripose.retrieval.verify import verify  # verify builds on Matches: imported here, not at the top
-
         if edges is None:
             raise ValueError(f"retrieval.verify={self.verify} needs the templates' edge features and the queries' colour")
         m = match(index, db_obj, db_q, queries, max(self.k, self.verify_k), aspect=gate, aspect_tol=self.aspect_tol)

@@ -35,7 +35,7 @@ import torch.nn.functional as F
 
 from tripose.augment.inplane import rotate_patches
 from tripose.geometry.quaternion import rotate_pose
-from tripose.retrieval.match import Matches
+from tripose.retrieval.matches import Matches
 
 #: Orientation bins over [0, pi).
 N_BINS = 8
