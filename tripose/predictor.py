@@ -171,7 +171,7 @@ class Predictor:
         other seeds) whose best checkpoints' descriptors join too
         (:func:`tripose.run.folders.load_ensemble`); each query then runs every network.
         """
-        from tripose.run.builders import build_datamodule
+        from tripose.run.builders import build_datamodule, retrieval_settings
         from tripose.run.folders import (
             compose_run,
             cpu_bf16,
@@ -189,11 +189,12 @@ class Predictor:
         k = max(int(r.k), 5) if k is None else k
         refine = bool(r.refine) if refine is None else refine
         tol = r.get("aspect_tol")
+        s = retrieval_settings(cfg)  # the verification's keys with their defaults
         return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
-                   inplane_tta=tuple(r.get("inplane_tta") or ()), verify=r.get("verify"),
-                   verify_k=int(r.get("verify_k", 50)), verify_rolls=tuple(r.get("verify_rolls", (-10, -5, 5, 10)) or ()))
+                   inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
+                   verify_k=s.verify_k, verify_rolls=s.verify_rolls)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:

@@ -105,7 +105,7 @@ def ladder(
     index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
     shapes = template_shapes(db, retrieval)  # the gate's template side, the same for every rung
-    edges = edge_templates(db, retrieval)  # and the verification's
+    edges = edge_templates(db.rgb, db.object_mask(), retrieval)  # and the verification's
 
     def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, gt_q: torch.Tensor,
              shape: torch.Tensor) -> Matches:

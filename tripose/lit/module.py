@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from tripose.losses.triplet import TripletPairLoss
-from tripose.metrics.evaluation import evaluate_descriptors
+from tripose.metrics.evaluation import edge_inputs, edge_templates, evaluate_descriptors
 from tripose.retrieval.match import RetrievalSettings
 
 log = logging.getLogger(__name__)
@@ -104,16 +104,13 @@ class TriposeModule(L.LightningModule):
         # The box-shape gate, like the in-plane variants, is for test queries: validation picks the
         # epoch on what the descriptors alone match.
         aspect = (qs["aspect"], db["aspect"]) if prefix == "test" and "aspect" in qs and "aspect" in db else None
-        settings, edges = self.retrieval, None
-        if prefix == "test" and settings.verify is not None:  # the gradient verification: test queries too
-            from tripose.retrieval.verify import EdgeTemplates, response_maps
-
-            edges = (EdgeTemplates.from_patches(db["rgb"], db["mask"], settings.verify_rolls),
-                     response_maps(qs["rgb"].float() / 255))
+        settings, edges = self.retrieval, {}
+        if prefix == "test":  # the gradient verification, like the gate, is for test queries
+            edges = edge_inputs(edge_templates(db.get("rgb"), db.get("mask"), settings), qs.get("rgb"))
         elif settings.verify is not None:  # validation matches the descriptors alone
             settings = replace(settings, verify=None)
         ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], settings,
-                                  self.names or None, prefix, self.symmetries, aspect=aspect, edges=edges)
+                                  self.names or None, prefix, self.symmetries, aspect=aspect, **edges)
         m, res = ev.metrics, ev.matches
         self.last_metrics = m
         self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,

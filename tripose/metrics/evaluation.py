@@ -94,15 +94,16 @@ def gate_inputs(shapes: tuple[torch.Tensor, list[torch.Tensor]] | None, q_aspect
     return {"aspect": (q_aspect, shapes[0]), "rolled_db_aspect": shapes[1]}
 
 
-def edge_templates(db, settings: RetrievalSettings):
-    """The templates' side of ``settings.verify``, computed once per template set (``db``: a
-    :class:`tripose.data.samples.SampleSet`): their :class:`~tripose.retrieval.verify.EdgeTemplates`
-    at every roll of ``settings.verify_rolls``; None when ``settings`` does not verify."""
+def edge_templates(rgb: torch.Tensor, mask: torch.Tensor, settings: RetrievalSettings):
+    """The templates' side of ``settings.verify``, computed once per template set from their
+    (N, 3, S, S) uint8 colour and (N, 1, S, S) bool object masks (a set's ``rgb`` and
+    ``object_mask()``): their :class:`~tripose.retrieval.verify.EdgeTemplates` at every roll of
+    ``settings.verify_rolls``; None when ``settings`` does not verify."""
     if settings.verify is None:
         return None
     from tripose.retrieval.verify import EdgeTemplates
 
-    return EdgeTemplates.from_patches(db.rgb, db.object_mask(), settings.verify_rolls)
+    return EdgeTemplates.from_patches(rgb, mask, settings.verify_rolls)
 
 
 def edge_inputs(templates, q_rgb: torch.Tensor) -> dict:

@@ -16,6 +16,7 @@ from tripose.data.detections import read_detections
 from tripose.metrics.bop_errors import PoseErrors
 from tripose.predictor import Predictor
 from tripose.retrieval.index import Index
+from tripose.run.builders import retrieval_settings
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +40,13 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
     if info is None or not isinstance(objects, BopObjects):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
+    settings = retrieval_settings(cfg)  # the verification's keys with their defaults
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
                   device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),
-                  inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()), verify=cfg.retrieval.get("verify"),
-                  verify_k=int(cfg.retrieval.get("verify_k", 50)),
-                  verify_rolls=tuple(cfg.retrieval.get("verify_rolls", (-10, -5, 5, 10)) or ()))
+                  inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()), verify=settings.verify,
+                  verify_k=settings.verify_k, verify_rolls=settings.verify_rolls)
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
     targets: dict[tuple[int, int], list[int]] = {}
