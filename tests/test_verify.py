@@ -14,6 +14,8 @@ from tripose.retrieval.match import Matches
 from tripose.retrieval.verify import (
     MIN_GRADIENT,
     N_BINS,
+    QUERY_MIN_GRADIENT,
+    SHARPNESS,
     EdgeTemplates,
     colour_gradients,
     gradient_features,
@@ -55,20 +57,46 @@ def test_a_feature_a_pixel_off_still_counts_within_the_spread():
     assert valid.any() and (pos[valid] // (size * size) == 0).all()  # bin 0: vertical edges
     shifted = torch.roll(img, 1, dims=-1)
     shifted[..., 0] = 0
-    t = EdgeTemplates(torch.zeros(1), pos[None], valid[None])
+    t = EdgeTemplates(torch.zeros(1), pos[None], valid[None], shift=0)  # the spread alone
     own, _ = t.scores(response_maps(img, spread=1), torch.zeros(1, 1, dtype=torch.long))
     off1, _ = t.scores(response_maps(shifted, spread=1), torch.zeros(1, 1, dtype=torch.long))
     off3, _ = t.scores(response_maps(shifted, spread=3), torch.zeros(1, 1, dtype=torch.long))
-    # A feature's bin centre is half a bin from an axis-aligned edge: cos(11.25 deg) is the top.
-    top = math.cos(math.pi / N_BINS / 2)
+    # A feature's bin centre is half a bin from an axis-aligned edge: cos(half a bin), sharpened, is the top.
+    top = math.cos(math.pi / N_BINS / 2) ** SHARPNESS
     assert own.item() == pytest.approx(top) and off3.item() == pytest.approx(top)
     assert off1.item() < 0.75 * top  # only the features on the column the shift still covers
-    # An edge at 90 degrees to the features scores cos(90 +- a bin's half-width) at most.
+    # An edge at 90 degrees to the features scores (sin of a bin's half-width), sharpened, at most.
     across = response_maps(_step(vertical=False), spread=3)
     score, _ = t.scores(across, torch.zeros(1, 1, dtype=torch.long))
-    assert score.item() <= math.sin(math.pi / N_BINS / 2) + 1e-6
+    assert score.item() <= math.sin(math.pi / N_BINS / 2) ** SHARPNESS + 1e-6
     with pytest.raises(ValueError, match="verify_spread"):
         response_maps(img, spread=2)
+
+
+def test_the_whole_template_may_move_by_the_shift():
+    """All of a template's features moving together (a detection box a pixel or two off) count at
+    the best offset within ``shift``; the spread alone forgives one pixel, not two."""
+    img = torch.zeros(1, 3, 24, 24)
+    img[0, 0, 6:18, 6:18] = 1.0  # a square: edges in two orientations
+    pos, valid = gradient_features(img, torch.ones(1, 1, 24, 24, dtype=torch.bool), n_features=16)
+    moved = torch.roll(img, (2, -2), dims=(-2, -1))
+    cand = torch.zeros(1, 1, dtype=torch.long)
+    own = EdgeTemplates(torch.zeros(1), pos[None], valid[None], shift=0).scores(response_maps(img), cand)[0]
+    fixed = EdgeTemplates(torch.zeros(1), pos[None], valid[None], shift=0).scores(response_maps(moved), cand)[0]
+    free = EdgeTemplates(torch.zeros(1), pos[None], valid[None], shift=1).scores(response_maps(moved), cand)[0]
+    assert free.item() == pytest.approx(own.item()) and fixed.item() < 0.5 * own.item()
+    with pytest.raises(ValueError, match="retrieval.verify_shift"):
+        EdgeTemplates.from_patches(img.to(torch.uint8), torch.ones(1, 1, 24, 24, dtype=torch.bool), shift=-1)
+
+
+def test_a_photos_weaker_edge_still_responds():
+    """A query's gradient counts from QUERY_MIN_GRADIENT, under the templates' MIN_GRADIENT: a
+    photo's edge is about 0.6 as strong as the render's."""
+    assert QUERY_MIN_GRADIENT < MIN_GRADIENT
+    for height, counts in ((2.2 * QUERY_MIN_GRADIENT, True), (1.8 * QUERY_MIN_GRADIENT, False)):
+        r = response_maps(height * _step(), spread=1).reshape(N_BINS, 16, 16)
+        # A step of height h: the two columns beside it see h / 2 per pixel.
+        assert bool(r[0, 5, 7] > 0.5) is counts, (height, r[0, 5, 7])
 
 
 @pytest.fixture(scope="module")
@@ -135,6 +163,7 @@ def test_template_features_stay_on_the_silhouette(templates):
     (["retrieval.verify=lines"], r"retrieval.verify must be null or edges, got 'lines'"),
     (["retrieval.verify=edges", "retrieval.verify_k=0"], r"retrieval.verify_k must be an integer >= 1"),
     (["retrieval.verify=edges", "retrieval.verify_rolls=[200]"], r"retrieval.verify_rolls must list rolls"),
+    (["retrieval.verify=edges", "retrieval.verify_shift=9"], r"retrieval.verify_shift must be an integer 0..4"),
     (["retrieval.verify=edges", "retrieval.k=5", "retrieval.refine=true"], r"set retrieval.refine off"),
     (["retrieval.verify=edges", "retrieval.inplane_tta=[-7.5,7.5]"], r"set retrieval.inplane_tta off"),
 ])

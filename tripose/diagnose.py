@@ -88,7 +88,8 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
     lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg), retrieval_settings(cfg))
     protocol = (f"data.crop={patch.crop}, retrieval k={r.k} refine={r.refine} vote={r.get('vote', False)} "
                 f"inplane_tta={list(r.get('inplane_tta') or [])} aspect_tol={r.get('aspect_tol')}"
-                + (f" verify={r.verify} verify_k={r.get('verify_k')} verify_rolls={list(r.get('verify_rolls') or [])}"
+                + (f" verify={r.verify} verify_k={r.get('verify_k')} verify_rolls={list(r.get('verify_rolls') or [])} "
+                   f"verify_shift={r.get('verify_shift', 1)}"
                    if r.get("verify") else "") + ", "
                 f"{lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
                 f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}")

@@ -104,9 +104,10 @@ class Predictor:
         inplane_tta: in-plane test variants, degrees (``retrieval.inplane_tta``; box crops): each
             box's crop is also matched rolled by these angles and the most confident variant
             answers, its rotation and the template's centre offset rolled back.
-        verify, verify_k, verify_rolls: the gradient verification (``retrieval.verify``; box
-            crops): the nearest ``verify_k`` templates, each also rolled by ``verify_rolls``
-            degrees, are re-ranked by their edges against the crop's (:mod:`tripose.retrieval.verify`).
+        verify, verify_k, verify_rolls, verify_shift: the gradient verification
+            (``retrieval.verify``; box crops): the nearest ``verify_k`` templates, each also rolled
+            by ``verify_rolls`` degrees and shifted by up to ``verify_shift`` pixels, are re-ranked
+            by their edges against the crop's (:mod:`tripose.retrieval.verify`).
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
@@ -116,7 +117,7 @@ class Predictor:
         refine: bool = False, bf16: bool = False, backend: str = "auto", kind: str = "flat", index: Index | None = None,
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
         aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
-        verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0),
+        verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0), verify_shift: int = 1,
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -137,7 +138,7 @@ class Predictor:
         if verify is not None:
             if crop != "box":
                 raise ValueError(f"retrieval.verify={verify} in the Predictor needs box crops (data.crop=box), not {crop}")
-            self.edges = EdgeTemplates.from_patches(db.rgb, db.object_mask(), verify_rolls)
+            self.edges = EdgeTemplates.from_patches(db.rgb, db.object_mask(), verify_rolls, shift=verify_shift)
             # Per verification roll a, the templates' box growth when rolled by a (a rolled
             # template answers; the crop's scale follows its box, as for the in-plane variants).
             angles = [a for a in self.edges.rolls.tolist() if a]
@@ -194,7 +195,7 @@ class Predictor:
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
                    inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
-                   verify_k=s.verify_k, verify_rolls=s.verify_rolls)
+                   verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:

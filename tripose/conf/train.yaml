@@ -56,8 +56,10 @@ retrieval:
   aspect_tol: null
   # Re-rank the nearest verify_k templates by their colour gradients against the query's
   # (LINE-2D's similarity, tripose.retrieval.verify), each also tried rolled by verify_rolls
-  # degrees: null (off) | edges. Needs refine=false, vote=false, inplane_tta=[] (it picks the
-  # pose itself); test figures, tripose.evaluate, tripose.diagnose and the Predictor.
+  # degrees and shifted by up to verify_shift pixels: null (off) | edges. Needs refine=false,
+  # vote=false, inplane_tta=[] (it picks the pose itself); test figures, tripose.evaluate,
+  # tripose.diagnose and the Predictor.
   verify: null
   verify_k: 50
   verify_rolls: [-10, -5, 5, 10]
+  verify_shift: 1

@@ -103,7 +103,7 @@ def edge_templates(rgb: torch.Tensor, mask: torch.Tensor, settings: RetrievalSet
         return None
     from tripose.retrieval.verify import EdgeTemplates
 
-    return EdgeTemplates.from_patches(rgb, mask, settings.verify_rolls)
+    return EdgeTemplates.from_patches(rgb, mask, settings.verify_rolls, shift=settings.verify_shift)
 
 
 def edge_inputs(templates, q_rgb: torch.Tensor) -> dict:

@@ -46,11 +46,13 @@ class RetrievalSettings:
     aspect_tol: float | None = None
     #: Re-rank the nearest ``verify_k`` templates by their gradients against the query's colour
     #: (:mod:`tripose.retrieval.verify`): None, or ``"edges"``. It picks object and pose itself,
-    #: each template also tried rolled by ``verify_rolls`` (degrees), so ``refine``, ``vote`` and
-    #: ``inplane_tta`` are not combined with it (the config check says so).
+    #: each template also tried rolled by ``verify_rolls`` (degrees) and shifted by up to
+    #: ``verify_shift`` pixels, so ``refine``, ``vote`` and ``inplane_tta`` are not combined with
+    #: it (the config check says so).
     verify: str | None = None
     verify_k: int = 50
     verify_rolls: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
+    verify_shift: int = 1
 
     def index(self, descriptors: torch.Tensor) -> Index:
         """The templates' index under these settings; ``descriptors`` (N, D)."""

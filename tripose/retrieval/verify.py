@@ -16,8 +16,16 @@ Detection of Texture-Less Objects", TPAMI 2012), at patch scale:
   silhouette, spread out by a non-maximum suppression;
 - the query's response to a bin at a pixel is the best ``|cos|`` between that bin and the
   query's orientations within a ``spread`` x ``spread`` neighbourhood (strong gradients only), so
-  a feature one or two pixels off still counts;
-- a template's score is the mean response over its features, in [0, 1].
+  a feature one pixel off still counts, raised to :data:`SHARPNESS`: LINE-2D's plain ``|cos|``
+  gives a clutter edge 22 deg off 0.92 of an exact match's credit, so a cluttered crop lifts
+  every candidate alike; sharpened, only orientations within about a bin count;
+- a template's score is the mean response over its features, in [0, 1], at the best of the
+  whole-template offsets within ``shift`` pixels (a detection box is off by a pixel or two, and
+  all of a template's features move together when it is).
+
+A photo's edges are weaker than a render's (LineMOD's objects are about 0.6 as bright in the
+photos as in the renders, DESIGN.md), so the query's gradients count from
+:data:`QUERY_MIN_GRADIENT`, below the templates' :data:`MIN_GRADIENT`.
 
 The template grid's in-plane step (15 deg) is coarse for the edges, so each template is also
 scored rolled by the ``rolls``: a template rolled by ``a`` shows its pose rolled by ``a``
@@ -37,11 +45,18 @@ from tripose.augment.inplane import rotate_patches
 from tripose.geometry.quaternion import rotate_pose
 from tripose.retrieval.matches import Matches
 
-#: Orientation bins over [0, pi).
-N_BINS = 8
+#: Orientation bins over [0, pi). 16 rather than LINE-2D's 8: the response is sharpened (see
+#: :data:`SHARPNESS`), and an edge half a bin off its bin's centre must still count nearly fully.
+N_BINS = 16
 #: The smallest gradient that counts, in colour units (of [0, 1]) per pixel: below it the
 #: orientation is the sensor's noise, not an edge.
 MIN_GRADIENT = 0.02
+#: The smallest query gradient that counts: photos are darker than renders (see above). Chosen
+#: with :data:`SHARPNESS` on rendered crops no network trained on (docs/real-photos.md).
+QUERY_MIN_GRADIENT = 0.015
+#: The exponent of the query's ``|cos|`` response: an orientation 11 deg off counts 0.74, 22 deg
+#: off 0.28 (plain ``|cos|``: 0.98 and 0.92). Half a bin off (5.6 deg) it counts 0.93.
+SHARPNESS = 16.0
 _CENTRES = (torch.arange(N_BINS, dtype=torch.float32) + 0.5) * math.pi / N_BINS
 
 
@@ -72,7 +87,7 @@ def colour_gradients(rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def response_maps(rgb: torch.Tensor, spread: int = 3) -> torch.Tensor:
-    """The queries' response to each orientation bin (LINE-2D's spread response maps).
+    """The queries' response to each orientation bin (LINE-2D's spread response maps, sharpened).
 
     Args:
         rgb: (Q, 3, S, S) colour in [0, 1].
@@ -85,7 +100,8 @@ def response_maps(rgb: torch.Tensor, spread: int = 3) -> torch.Tensor:
     if spread < 1 or spread % 2 == 0:
         raise ValueError(f"retrieval.verify_spread must be an odd number >= 1, got {spread}")
     mag, theta = colour_gradients(rgb)
-    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs() * (mag[:, None] > MIN_GRADIENT)
+    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs().pow_(SHARPNESS)
+    sim = sim * (mag[:, None] > QUERY_MIN_GRADIENT)
     return F.max_pool2d(sim, spread, 1, spread // 2).reshape(len(rgb), -1)
 
 
@@ -121,20 +137,26 @@ class EdgeTemplates:
         rolls: (R,) roll angles, radians (0 for the templates as rendered).
         positions: (R, N, n) feature positions (:func:`gradient_features`).
         valid: (R, N, n) bool.
+        shift: each template is scored at every whole offset within ``shift`` pixels of the
+            query's centre (``retrieval.verify_shift``), its best offset counting.
     """
 
     rolls: torch.Tensor
     positions: torch.Tensor
     valid: torch.Tensor
+    shift: int = 1
 
     @classmethod
     def from_patches(cls, rgb: torch.Tensor, mask: torch.Tensor, rolls_deg: Sequence[float] = (0.0,),
-                     n_features: int = 64, chunk: int = 1024) -> EdgeTemplates:
+                     n_features: int = 64, chunk: int = 1024, shift: int = 1) -> EdgeTemplates:
         """Features of ``rgb`` (N, 3, S, S) uint8 templates with their (N, 1, S, S) bool
-        silhouettes, rolled by each of ``rolls_deg`` (degrees; 0 is always included)."""
+        silhouettes, rolled by each of ``rolls_deg`` (degrees; 0 is always included), scored
+        within ``shift`` pixels."""
         if rgb.ndim != 4 or rgb.shape[1] != 3 or mask.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
             raise ValueError(f"EdgeTemplates needs (N, 3, S, S) colour and (N, 1, S, S) masks, got "
                              f"{tuple(rgb.shape)} and {tuple(mask.shape)}")
+        if isinstance(shift, bool) or not isinstance(shift, int) or not 0 <= shift < rgb.shape[-1] // 4:
+            raise ValueError(f"retrieval.verify_shift must be an integer in [0, {rgb.shape[-1] // 4}) pixels, got {shift!r}")
         rolls = sorted({0.0, *map(float, rolls_deg)})
         pos, valid = [], []
         for deg in rolls:
@@ -151,13 +173,13 @@ class EdgeTemplates:
                 v_r.append(v)
             pos.append(torch.cat(p_r))
             valid.append(torch.cat(v_r))
-        return cls(torch.deg2rad(torch.tensor(rolls)), torch.stack(pos), torch.stack(valid))
+        return cls(torch.deg2rad(torch.tensor(rolls)), torch.stack(pos), torch.stack(valid), shift)
 
     def __len__(self) -> int:
         return self.positions.shape[1]
 
     def scores(self, response: torch.Tensor, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Each candidate's best score over the rolls, and that roll.
+        """Each candidate's best score over the rolls and offsets, and that roll.
 
         Args:
             response: (Q, N_BINS * S * S) the queries' :func:`response_maps`.
@@ -168,17 +190,29 @@ class EdgeTemplates:
         """
         if len(response) != len(candidates):
             raise ValueError(f"{len(response)} query response maps for {len(candidates)} candidate rows")
+        q, p = len(response), self.shift
+        size = math.isqrt(response.shape[1] // N_BINS)
+        if N_BINS * size * size != response.shape[1]:
+            raise ValueError(f"response maps of {response.shape[1]} values are not {N_BINS} square bins")
+        # Zero borders of ``shift`` pixels: a template moved off the patch loses those features.
+        width = size + 2 * p
+        padded = F.pad(response.reshape(q, N_BINS, size, size), (p, p, p, p)).reshape(q, -1)
+        offsets = [dy * width + dx for dy in range(-p, p + 1) for dx in range(-p, p + 1)]
         ok = candidates >= 0
         c = candidates.clamp(min=0)
         best = torch.full(candidates.shape, -1.0)
         roll = torch.zeros(candidates.shape)
         for r, angle in enumerate(self.rolls.tolist()):
             pos, valid = self.positions[r][c], self.valid[r][c]  # (Q, C, n)
-            got = response.gather(1, pos.reshape(len(c), -1)).reshape(pos.shape)
-            s = (got * valid).sum(2) / valid.sum(2).clamp(min=1)
-            up = ok & (s > best)
-            best = torch.where(up, s, best)
-            roll = torch.where(up, torch.tensor(angle), roll)
+            b, yx = pos.div(size * size, rounding_mode="floor"), pos.remainder(size * size)
+            at = (b * width * width + (yx.div(size, rounding_mode="floor") + p) * width + yx.remainder(size) + p).reshape(q, -1)
+            n_valid = valid.sum(2).clamp(min=1)
+            for off in offsets:
+                got = padded.gather(1, at + off).reshape(pos.shape)
+                s = (got * valid).sum(2) / n_valid
+                up = ok & (s > best)
+                best = torch.where(up, s, best)
+                roll = torch.where(up, torch.tensor(angle), roll)
         return best, roll
 
 

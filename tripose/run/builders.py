@@ -126,7 +126,7 @@ def retrieval_settings(cfg: DictConfig) -> RetrievalSettings:
     return RetrievalSettings(backend=str(r.backend), kind=str(r.kind), k=int(r.k), refine=bool(r.refine),
                              vote=bool(r.get("vote", False)), inplane_tta=tuple(float(a) for a in r.get("inplane_tta") or ()),
                              aspect_tol=None if tol is None else float(tol), verify=r.get("verify"),
-                             verify_k=int(r.get("verify_k", 50)),
+                             verify_k=int(r.get("verify_k", 50)), verify_shift=int(r.get("verify_shift", 1)),
                              verify_rolls=tuple(float(a) for a in r.get("verify_rolls", (-10, -5, 5, 10)) or ()))
 
 

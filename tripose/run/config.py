@@ -182,6 +182,9 @@ def validate_retrieval(cfg: DictConfig) -> None:
     rolls = list(r.get("verify_rolls") or [])
     if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and -180 < a < 180 for a in rolls):
         raise ConfigError(f"retrieval.verify_rolls must list rolls in degrees within (-180, 180), got {rolls}")
+    shift = r.get("verify_shift", 1)
+    if isinstance(shift, bool) or not isinstance(shift, int) or not 0 <= shift <= 4:
+        raise ConfigError(f"retrieval.verify_shift must be an integer 0..4 (pixels a template may move), got {shift!r}")
     if verify is not None:
         # The verification picks the object and the pose itself, rolls included: the descriptor's
         # own refinements would be overwritten or would compete with it.
