@@ -180,3 +180,27 @@ def test_the_settings_refuse_to_verify_without_the_queries_colour():
     idx = Index(torch.randn(10, 4), "torch")
     with pytest.raises(ValueError, match="needs the templates' edge features"):
         s.match(idx, torch.zeros(10, dtype=torch.long), torch.tensor([[1.0, 0, 0, 0]]).repeat(10, 1), torch.randn(2, 4))
+
+
+def test_the_template_features_are_cached_by_their_pixels(templates, tmp_path, monkeypatch):
+    """A second start reads the features instead of cutting them; other pixels or rolls miss."""
+    from tripose.data import edge_cache
+    from tripose.retrieval import verify as verify_module
+
+    db = templates
+    rgb, mask = db.rgb[:40], db.object_mask()[:40]
+    first = edge_cache.cached_edge_templates(rgb, mask, (-5.0, 5.0), 1, str(tmp_path))
+    plain = EdgeTemplates.from_patches(rgb, mask, (-5.0, 5.0))
+    assert torch.equal(first.positions, plain.positions) and torch.equal(first.valid, plain.valid)
+    assert torch.equal(first.rolls, plain.rolls) and len(list(tmp_path.glob("edges-*.npz"))) == 1
+    calls = []
+    real = verify_module.EdgeTemplates.from_patches
+    monkeypatch.setattr(verify_module.EdgeTemplates, "from_patches",
+                        classmethod(lambda cls, *a, **k: calls.append(1) or real(*a, **k)))
+    again = edge_cache.cached_edge_templates(rgb, mask, (-5.0, 5.0), 2, str(tmp_path))
+    assert not calls and torch.equal(again.positions, plain.positions) and again.shift == 2
+    edge_cache.cached_edge_templates(rgb, mask, (-10.0,), 1, str(tmp_path))
+    other = rgb.clone()
+    other[0, 0, 0, 0] ^= 1
+    edge_cache.cached_edge_templates(other, mask, (-5.0, 5.0), 1, str(tmp_path))
+    assert len(calls) == 2 and len(list(tmp_path.glob("edges-*.npz"))) == 3

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from omegaconf import DictConfig
 from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
 from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
-from tripose.data.samples import SampleSet
+from tripose.data.samples import PatchSpec, SampleSet
 from tripose.data.scene_set import build_scenes
 from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
@@ -55,19 +55,9 @@ def parse_args(argv: list[str]) -> tuple[dict[str, str], list[str]]:
     return parse_run_args(argv, OWN_KEYS, "tripose.diagnose", USAGE)
 
 
-def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path] = ()) -> dict:
-    """Measures the ladder and writes ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png``;
-    ``members``: the run's other networks (``members=K``), matched with it as an ensemble."""
-    validate(cfg)
-    t0 = time.perf_counter()
-    dm = build_datamodule(cfg)
-    if not isinstance(dm.objects, RealFrames):
-        raise ValueError(f"the ladder needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
-    dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
-    net = load_ensemble(cfg, ckpt, members)
-    db, test = dm.sets["db"], dm.sets["test"]
-    meshes = dm.objects.meshes()
-    patch = dm.patch
+def pose_renderer(meshes: Sequence, patch: PatchSpec) -> Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]]:
+    """The ladder's ``render_test_poses``: ``(obj (N,), q (N, 4), distances (N,)) -> arrays`` of
+    the objects' ``meshes`` rendered at those poses and cut as the templates are (``patch``)."""
 
     def render_test_poses(obj: torch.Tensor, q: torch.Tensor, dist: np.ndarray) -> dict[str, np.ndarray]:
         from tripose.render.renderer import Renderer
@@ -84,8 +74,25 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
                     out.setdefault(k, np.zeros((len(obj), *v.shape[1:]), v.dtype))[sel] = v
         return out
 
+    return render_test_poses
+
+
+def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path] = ()) -> dict:
+    """Measures the ladder and writes ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png``;
+    ``members``: the run's other networks (``members=K``), matched with it as an ensemble."""
+    validate(cfg)
+    t0 = time.perf_counter()
+    dm = build_datamodule(cfg)
+    if not isinstance(dm.objects, RealFrames):
+        raise ValueError(f"the ladder needs real test crops (a BOP or BigBIRD source), not data={cfg.data.name}")
+    dm.setup("test")  # refuses depth channels on colour-only frames, naming the channel set
+    net = load_ensemble(cfg, ckpt, members)
+    db, test = dm.sets["db"], dm.sets["test"]
+    meshes = dm.objects.meshes()
+    patch = dm.patch
     r = cfg.retrieval
-    lad = ladder(net, dm.fmt, db, test, render_test_poses, dm.names, dm.symmetries, cpu_bf16(cfg), retrieval_settings(cfg))
+    lad = ladder(net, dm.fmt, db, test, pose_renderer(meshes, patch), dm.names, dm.symmetries, cpu_bf16(cfg),
+                 retrieval_settings(cfg), dm.cache_dir)
     protocol = (f"data.crop={patch.crop}, retrieval k={r.k} refine={r.refine} vote={r.get('vote', False)} "
                 f"inplane_tta={list(r.get('inplane_tta') or [])} aspect_tol={r.get('aspect_tol')}"
                 + (f" verify={r.verify} verify_k={r.get('verify_k')} verify_rolls={list(r.get('verify_rolls') or [])} "

@@ -24,6 +24,7 @@ from torch import nn
 
 from tripose.augment.inplane import rotate_patches
 from tripose.data.crop import box_window, check_crop, cut_box
+from tripose.data.edge_cache import cached_edge_templates
 from tripose.data.patches import InputFormat, extract
 from tripose.data.samples import SampleSet
 from tripose.data.view import View
@@ -33,7 +34,7 @@ from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match, merge_rolled
-from tripose.retrieval.verify import EdgeTemplates, response_maps, verify
+from tripose.retrieval.verify import response_maps, verify
 
 
 @dataclass
@@ -108,6 +109,8 @@ class Predictor:
             (``retrieval.verify``; box crops): the nearest ``verify_k`` templates, each also rolled
             by ``verify_rolls`` degrees and shifted by up to ``verify_shift`` pixels, are re-ranked
             by their edges against the crop's (:mod:`tripose.retrieval.verify`).
+        cache_dir: where the verification's template features are cached (``paths.cache_dir``;
+            None: computed at every start, about 10 s for LM-O).
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
     """
@@ -118,6 +121,7 @@ class Predictor:
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
         aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
         verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0), verify_shift: int = 1,
+        cache_dir: str | None = None,
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -138,7 +142,7 @@ class Predictor:
         if verify is not None:
             if crop != "box":
                 raise ValueError(f"retrieval.verify={verify} in the Predictor needs box crops (data.crop=box), not {crop}")
-            self.edges = EdgeTemplates.from_patches(db.rgb, db.object_mask(), verify_rolls, shift=verify_shift)
+            self.edges = cached_edge_templates(db.rgb, db.object_mask(), verify_rolls, verify_shift, cache_dir)
             # Per verification roll a, the templates' box growth when rolled by a (a rolled
             # template answers; the crop's scale follows its box, as for the in-plane variants).
             angles = [a for a in self.edges.rolls.tolist() if a]
@@ -195,7 +199,7 @@ class Predictor:
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
                    inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
-                   verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift)
+                   verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift, cache_dir=dm.cache_dir)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:

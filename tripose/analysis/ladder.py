@@ -89,7 +89,7 @@ def ladder(
     net: torch.nn.Module, fmt: InputFormat, db: SampleSet, test: SampleSet,
     render_test_poses: Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]],
     names: Sequence[str], symmetries: Sequence[torch.Tensor] | None = None, bf16: bool = False,
-    retrieval: RetrievalSettings = RetrievalSettings(),
+    retrieval: RetrievalSettings = RetrievalSettings(), cache_dir: str | None = None,
 ) -> Ladder:
     """Measures the ladder.
 
@@ -100,12 +100,13 @@ def ladder(
             the templates are (:func:`tripose.data.sets.render_views` per object): ``rgb``,
             ``depth``, ``mask`` and their own stored ``q``, in the order given.
         names, symmetries: the objects' names and symmetry quaternions (for ``acc_20_sym``).
-        bf16, retrieval: as the run evaluates.
+        bf16, retrieval: as the run evaluates; cache_dir: where the verification's template
+            features are cached (None: not cached).
     """
     index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
     shapes = template_shapes(db, retrieval)  # the gate's template side, the same for every rung
-    edges = edge_templates(db.rgb, db.object_mask(), retrieval)  # and the verification's
+    edges = edge_templates(db.rgb, db.object_mask(), retrieval, cache_dir)  # and the verification's
 
     def rung(name: str, rgb: torch.Tensor, depth: torch.Tensor, mask: torch.Tensor, gt_q: torch.Tensor,
              shape: torch.Tensor) -> Matches:
@@ -122,30 +123,55 @@ def ladder(
     nearest = nearest_templates(test.obj, test.q, db.obj, db.q, k=1)[:, 0]
     rows[RUNGS[0]] = _columns(retrieval_metrics(test.obj, db.q[nearest], test.obj, test.q, names, "x", symmetries=symmetries))
 
+    s = synthetic_rungs(test, render_test_poses)
+    for name in RUNGS[1:4]:
+        rung(name, s.rgb[name], s.depth[name], s.mask, s.q, s.shape)
+    m = rung(RUNGS[4], test.rgb.float() / 255, test.depth.float(), test.mask, test.q, test.box_aspect())
+    err = torch.rad2deg(quaternion_angle(m.q.double(), test.q.double()))
+    if symmetries is not None:
+        err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))
+    err = torch.where(m.obj == test.obj, err, torch.full_like(err, 180.0))
+    return Ladder(rows, s.ratio, err, m.best, nearest, len(test))
+
+
+@dataclass
+class SyntheticRungs:
+    """The inputs of the ladder's rendered rungs, one per real test crop.
+
+    Attributes:
+        rgb, depth: per rung (``RUNGS[1:4]``), (N, 3, S, S) colour in [0, 1] and (N, 1, S, S) depth.
+        mask: (N, 1, S, S) the renders' silhouettes; q: (N, 4) their rotations (the crops' GT,
+            as stored after cutting); shape: (N,) their boxes' ``log(w/h)``.
+        ratio: (3,) the photo/render colour ratio (R, G, B) over the objects' pixels.
+    """
+
+    rgb: dict[str, torch.Tensor]
+    depth: dict[str, torch.Tensor]
+    mask: torch.Tensor
+    q: torch.Tensor
+    shape: torch.Tensor
+    ratio: np.ndarray
+
+
+def synthetic_rungs(test: SampleSet, render_test_poses: Callable[[torch.Tensor, torch.Tensor, np.ndarray], dict[str, np.ndarray]]) -> SyntheticRungs:
+    """Renders the real test crops' poses (:func:`ladder`'s ``render_test_poses``) and builds the
+    rungs from them: on black, pasted over the crops' own pixels, and there dimmed per channel
+    to the photos' brightness over the objects."""
     dist = test.centre.norm(dim=1).double().numpy() if test.centre is not None else np.full(len(test), 1.0)
     r = render_test_poses(test.obj, test.q, dist)
     r_rgb = torch.from_numpy(r["rgb"]).float() / 255
     r_depth = torch.from_numpy(r["depth"]).float()
     r_mask = torch.from_numpy(r["mask"])
-    r_q = torch.from_numpy(r["q"]).float()
-    r_shape = mask_log_aspect(r_mask)  # a render is cut from its silhouette's box
-    rung(RUNGS[1], r_rgb, r_depth, r_mask, r_q, r_shape)
-
     real_rgb, real_depth = test.rgb.float() / 255, test.depth.float()
-    on_real = torch.where(r_mask, r_rgb, real_rgb)
-    rung(RUNGS[2], on_real, torch.where(r_mask, r_depth, real_depth), r_mask, r_q, r_shape)
-
     obj_px = r_mask.expand_as(r_rgb)
     ratio = np.array([float(real_rgb[:, c][obj_px[:, c]].sum() / r_rgb[:, c][obj_px[:, c]].sum().clamp(min=1e-6))
                       for c in range(3)])
     dim = (r_rgb * torch.tensor(ratio, dtype=torch.float32).view(1, 3, 1, 1)).clamp(0, 1)
-    rung(RUNGS[3], torch.where(r_mask, dim, real_rgb), torch.where(r_mask, r_depth, real_depth), r_mask, r_q, r_shape)
-    m = rung(RUNGS[4], real_rgb, real_depth, test.mask, test.q, test.box_aspect())
-    err = torch.rad2deg(quaternion_angle(m.q.double(), test.q.double()))
-    if symmetries is not None:
-        err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))
-    err = torch.where(m.obj == test.obj, err, torch.full_like(err, 180.0))
-    return Ladder(rows, ratio, err, m.best, nearest, len(test))
+    on_real_depth = torch.where(r_mask, r_depth, real_depth)
+    rgb = {RUNGS[1]: r_rgb, RUNGS[2]: torch.where(r_mask, r_rgb, real_rgb), RUNGS[3]: torch.where(r_mask, dim, real_rgb)}
+    depth = {RUNGS[1]: r_depth, RUNGS[2]: on_real_depth, RUNGS[3]: on_real_depth}
+    # A render is cut from its silhouette's box.
+    return SyntheticRungs(rgb, depth, r_mask, torch.from_numpy(r["q"]).float(), mask_log_aspect(r_mask), ratio)
 
 
 def worst_crops_figure(lad: Ladder, test: SampleSet, db: SampleSet, names: Sequence[str], n: int = 32) -> Figure:

@@ -94,16 +94,17 @@ def gate_inputs(shapes: tuple[torch.Tensor, list[torch.Tensor]] | None, q_aspect
     return {"aspect": (q_aspect, shapes[0]), "rolled_db_aspect": shapes[1]}
 
 
-def edge_templates(rgb: torch.Tensor, mask: torch.Tensor, settings: RetrievalSettings):
+def edge_templates(rgb: torch.Tensor, mask: torch.Tensor, settings: RetrievalSettings, cache_dir: str | None = None):
     """The templates' side of ``settings.verify``, computed once per template set from their
     (N, 3, S, S) uint8 colour and (N, 1, S, S) bool object masks (a set's ``rgb`` and
     ``object_mask()``): their :class:`~tripose.retrieval.verify.EdgeTemplates` at every roll of
-    ``settings.verify_rolls``; None when ``settings`` does not verify."""
+    ``settings.verify_rolls``, through the cache in ``cache_dir`` (None: not cached); None when
+    ``settings`` does not verify."""
     if settings.verify is None:
         return None
-    from tripose.retrieval.verify import EdgeTemplates
+    from tripose.data.edge_cache import cached_edge_templates
 
-    return EdgeTemplates.from_patches(rgb, mask, settings.verify_rolls, shift=settings.verify_shift)
+    return cached_edge_templates(rgb, mask, settings.verify_rolls, settings.verify_shift, cache_dir)
 
 
 def edge_inputs(templates, q_rgb: torch.Tensor) -> dict:

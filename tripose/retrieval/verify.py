@@ -35,9 +35,10 @@ that roll scores best.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -86,12 +87,15 @@ def colour_gradients(rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return best.sqrt(), torch.atan2(by, bx) % math.pi
 
 
-def response_maps(rgb: torch.Tensor, spread: int = 3) -> torch.Tensor:
+def response_maps(rgb: torch.Tensor, spread: int = 3, sharpness: float = SHARPNESS,
+                  min_gradient: float = QUERY_MIN_GRADIENT) -> torch.Tensor:
     """The queries' response to each orientation bin (LINE-2D's spread response maps, sharpened).
 
     Args:
         rgb: (Q, 3, S, S) colour in [0, 1].
         spread: side of the neighbourhood (odd) over which an orientation counts.
+        sharpness: the exponent of ``|cos|`` (1: LINE-2D's own); min_gradient: the smallest
+            gradient that counts (:data:`SHARPNESS`, :data:`QUERY_MIN_GRADIENT`).
 
     Returns:
         (Q, N_BINS * S * S) responses in [0, 1], bin-major: bin ``b`` at pixel (y, x) is at
@@ -100,8 +104,8 @@ def response_maps(rgb: torch.Tensor, spread: int = 3) -> torch.Tensor:
     if spread < 1 or spread % 2 == 0:
         raise ValueError(f"retrieval.verify_spread must be an odd number >= 1, got {spread}")
     mag, theta = colour_gradients(rgb)
-    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs().pow_(SHARPNESS)
-    sim = sim * (mag[:, None] > QUERY_MIN_GRADIENT)
+    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs().pow_(sharpness)
+    sim = sim * (mag[:, None] > min_gradient)
     return F.max_pool2d(sim, spread, 1, spread // 2).reshape(len(rgb), -1)
 
 
@@ -127,6 +131,13 @@ def gradient_features(rgb: torch.Tensor, mask: torch.Tensor, n_features: int = 6
     val, pos = (mag * peak).reshape(n, -1).topk(k, dim=1)
     bins = (theta.reshape(n, -1).gather(1, pos) / (math.pi / N_BINS)).long().clamp_(0, N_BINS - 1)
     return bins * size * size + pos, val > 0
+
+
+def check_shift(shift: int, size: int) -> None:
+    """Refuses a ``retrieval.verify_shift`` that is not a whole number of pixels below a quarter
+    of the ``size`` px patch (a template moved further is mostly off the crop)."""
+    if isinstance(shift, bool) or not isinstance(shift, int) or not 0 <= shift < size // 4:
+        raise ValueError(f"retrieval.verify_shift must be an integer in [0, {size // 4}) pixels, got {shift!r}")
 
 
 @dataclass(frozen=True)
@@ -155,8 +166,7 @@ class EdgeTemplates:
         if rgb.ndim != 4 or rgb.shape[1] != 3 or mask.shape != (rgb.shape[0], 1, *rgb.shape[2:]):
             raise ValueError(f"EdgeTemplates needs (N, 3, S, S) colour and (N, 1, S, S) masks, got "
                              f"{tuple(rgb.shape)} and {tuple(mask.shape)}")
-        if isinstance(shift, bool) or not isinstance(shift, int) or not 0 <= shift < rgb.shape[-1] // 4:
-            raise ValueError(f"retrieval.verify_shift must be an integer in [0, {rgb.shape[-1] // 4}) pixels, got {shift!r}")
+        check_shift(shift, rgb.shape[-1])
         rolls = sorted({0.0, *map(float, rolls_deg)})
         pos, valid = [], []
         for deg in rolls:
@@ -177,6 +187,18 @@ class EdgeTemplates:
 
     def __len__(self) -> int:
         return self.positions.shape[1]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The features as plain arrays (int32 positions), for a cache; ``shift`` is not stored:
+        it is how they are scored, not what they are."""
+        return {"rolls": self.rolls.numpy(), "positions": self.positions.to(torch.int32).numpy(),
+                "valid": self.valid.numpy()}
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray], shift: int = 1) -> EdgeTemplates:
+        """The inverse of :meth:`to_arrays`, scored within ``shift`` pixels."""
+        return cls(torch.from_numpy(arrays["rolls"]), torch.from_numpy(arrays["positions"]).long(),
+                   torch.from_numpy(arrays["valid"]), shift)
 
     def scores(self, response: torch.Tensor, candidates: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Each candidate's best score over the rolls and offsets, and that roll.

@@ -46,7 +46,8 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
                   device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),
                   inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()), verify=settings.verify,
-                  verify_k=settings.verify_k, verify_rolls=settings.verify_rolls, verify_shift=settings.verify_shift)
+                  verify_k=settings.verify_k, verify_rolls=settings.verify_rolls, verify_shift=settings.verify_shift,
+                  cache_dir=dm.cache_dir)
     errors = PoseErrors({o: objects.eval_points(o) for o in objects.obj_ids},
                         {o: objects.models_info[o] for o in objects.obj_ids})
     targets: dict[tuple[int, int], list[int]] = {}

@@ -6,8 +6,10 @@
 # box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.142 -> 0.182 on the real
 # crops. Test queries are gated by their box shape at the scene crops' 99th percentile (0.32: no
 # photo chose it, tripose-diagnose prints it), and the nearest 50 templates, each also rolled by
-# +-5 and +-10 deg, are re-ranked by their colour gradients against the crop's (retrieval.verify):
-# on two 40-epoch runs, acc_20 0.18 -> 0.42 and classification 0.64 -> 0.83 on the real crops.
+# +-5 and +-10 deg and moved by up to a pixel, are re-ranked by their colour gradients against the
+# crop's (retrieval.verify; its settings chosen on rendered crops, bench/verify_settings.py). On
+# the real crops of two 40-epoch runs, acc_20 0.14-0.18 (1-NN) -> 0.51-0.53, classification
+# 0.64-0.67 -> 0.84-0.86.
 # `python -m tripose.train +experiment=lmo_synthetic data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -25,7 +27,9 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  max_epochs: 150
+  # 75 epochs: about 11 min of rendering and 45 min of fit on a 2-core AVX2 CPU in fp32 (36 s an
+  # epoch), within the hour; 150 epochs gave acc_20 0.588 against 0.51-0.53 at 40 (docs/real-photos.md).
+  max_epochs: 75
 retrieval:
   k: 10
   aspect_tol: 0.32
