@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 import torch
@@ -43,4 +42,4 @@ def cached_edge_templates(rgb: torch.Tensor, mask: torch.Tensor, rolls_deg: Sequ
             "n_features": n_features, "bins": verify.N_BINS, "min_gradient": verify.MIN_GRADIENT, "edge_version": EDGE_VERSION}
     arrays, _ = load_or_build(cache_dir, "edges", spec,
                               lambda: verify.EdgeTemplates.from_patches(rgb, mask, rolls_deg, n_features, shift=shift).to_arrays())
-    return replace(verify.EdgeTemplates.from_arrays(arrays), shift=shift)
+    return verify.EdgeTemplates.from_arrays(arrays, shift)

@@ -14,11 +14,11 @@ Detection of Texture-Less Objects", TPAMI 2012), at patch scale:
   brighter than what is behind it) and quantised into :data:`N_BINS` bins;
 - a template keeps up to ``n_features`` of its strongest gradients on and just around its
   silhouette, spread out by a non-maximum suppression;
-- the query's response to a bin at a pixel is the best ``|cos|`` between that bin and the
-  query's orientations within a ``spread`` x ``spread`` neighbourhood (strong gradients only), so
-  a feature one pixel off still counts, raised to :data:`SHARPNESS`: LINE-2D's plain ``|cos|``
-  gives a clutter edge 22 deg off 0.92 of an exact match's credit, so a cluttered crop lifts
-  every candidate alike; sharpened, only orientations within about a bin count;
+- the query's response to a bin at a pixel is the best ``|cos|^SHARPNESS`` between that bin and
+  the query's orientations within a ``spread`` x ``spread`` neighbourhood (strong gradients
+  only), so a feature one pixel off still counts. LINE-2D's plain ``|cos|`` gives a clutter edge
+  22 deg off 0.92 of an exact match's credit, so a cluttered crop lifts every candidate alike;
+  sharpened (:data:`SHARPNESS`), only orientations within about a bin count;
 - a template's score is the mean response over its features, in [0, 1], at the best of the
   whole-template offsets within ``shift`` pixels (a detection box is off by a pixel or two, and
   all of a template's features move together when it is).
@@ -55,8 +55,8 @@ MIN_GRADIENT = 0.02
 #: The smallest query gradient that counts: photos are darker than renders (see above). Chosen
 #: with :data:`SHARPNESS` on rendered crops no network trained on (docs/real-photos.md).
 QUERY_MIN_GRADIENT = 0.015
-#: The exponent of the query's ``|cos|`` response: an orientation 11 deg off counts 0.74, 22 deg
-#: off 0.28 (plain ``|cos|``: 0.98 and 0.92). Half a bin off (5.6 deg) it counts 0.93.
+#: The exponent of the query's ``|cos|`` response: an orientation 11 deg off counts 0.74, 22.5
+#: deg off 0.28 (plain ``|cos|``: 0.98 and 0.92). Half a bin off (5.6 deg) it counts 0.93.
 SHARPNESS = 16.0
 _CENTRES = (torch.arange(N_BINS, dtype=torch.float32) + 0.5) * math.pi / N_BINS
 
