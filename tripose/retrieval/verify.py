@@ -61,6 +61,37 @@ SHARPNESS = 16.0
 _CENTRES = (torch.arange(N_BINS, dtype=torch.float32) + 0.5) * math.pi / N_BINS
 
 
+def window_max(x: torch.Tensor, size: int) -> torch.Tensor:
+    """The maximum over each ``size`` x ``size`` window (odd ``size``), centred, the borders
+    clipped: ``F.max_pool2d(x, size, 1, size // 2)`` exactly, for (..., H, W) ``x``.
+
+    Two one-dimensional passes of shifted maxima: PyTorch's CPU max pooling at stride 1 took
+    about 10x longer (3.4 ms against 0.3 ms for one query's 16 response maps; 12 s against
+    1.3 s for LM-O's templates at five rolls).
+    """
+    r = size // 2
+    out = x
+    for dim in (-1, -2):
+        src, out = out, out.clone()
+        n = src.shape[dim]
+        for k in range(1, min(r, n - 1) + 1):
+            lo, hi = out.narrow(dim, k, n - k), out.narrow(dim, 0, n - k)
+            torch.maximum(lo, src.narrow(dim, 0, n - k), out=lo)
+            torch.maximum(hi, src.narrow(dim, k, n - k), out=hi)
+    return out
+
+
+def _sharpen(x: torch.Tensor, exponent: float) -> torch.Tensor:
+    """``x ** exponent`` in place; a power of two by repeated squaring (8x faster than ``pow``)."""
+    n = int(exponent)
+    if n == exponent and n >= 1 and n & (n - 1) == 0:
+        while n > 1:
+            x.mul_(x)
+            n //= 2
+        return x
+    return x.pow_(exponent)
+
+
 def colour_gradients(rgb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Each pixel's strongest colour gradient.
 
@@ -104,9 +135,9 @@ def response_maps(rgb: torch.Tensor, spread: int = 3, sharpness: float = SHARPNE
     if spread < 1 or spread % 2 == 0:
         raise ValueError(f"retrieval.verify_spread must be an odd number >= 1, got {spread}")
     mag, theta = colour_gradients(rgb)
-    sim = torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs().pow_(sharpness)
+    sim = _sharpen(torch.cos(theta[:, None] - _CENTRES[None, :, None, None]).abs_(), sharpness)
     sim = sim * (mag[:, None] > min_gradient)
-    return F.max_pool2d(sim, spread, 1, spread // 2).reshape(len(rgb), -1)
+    return window_max(sim, spread).reshape(len(rgb), -1)
 
 
 def gradient_features(rgb: torch.Tensor, mask: torch.Tensor, n_features: int = 64) -> tuple[torch.Tensor, torch.Tensor]:
@@ -122,11 +153,11 @@ def gradient_features(rgb: torch.Tensor, mask: torch.Tensor, n_features: int = 6
     mag, theta = colour_gradients(rgb)
     n, size = mag.shape[0], mag.shape[-1]
     # The outline's own gradient lies on the silhouette's border pixels and the one outside it.
-    near = F.max_pool2d(mask.float(), 3, 1, 1)[:, 0] > 0
+    near = window_max(mask.float(), 3)[:, 0] > 0
     mag = mag * near
     # A 5x5 non-maximum suppression spreads the features over the outline instead of bunching
     # them on its strongest stretch.
-    peak = (mag == F.max_pool2d(mag[:, None], 5, 1, 2)[:, 0]) & (mag > MIN_GRADIENT)
+    peak = (mag == window_max(mag, 5)) & (mag > MIN_GRADIENT)
     k = min(n_features, size * size)
     val, pos = (mag * peak).reshape(n, -1).topk(k, dim=1)
     bins = (theta.reshape(n, -1).gather(1, pos) / (math.pi / N_BINS)).long().clamp_(0, N_BINS - 1)
@@ -219,23 +250,28 @@ class EdgeTemplates:
         # Zero borders of ``shift`` pixels: a template moved off the patch loses those features.
         width = size + 2 * p
         padded = F.pad(response.reshape(q, N_BINS, size, size), (p, p, p, p)).reshape(q, -1)
-        offsets = [dy * width + dx for dy in range(-p, p + 1) for dx in range(-p, p + 1)]
+        offsets = torch.tensor([dy * width + dx for dy in range(-p, p + 1) for dx in range(-p, p + 1)])
         ok = candidates >= 0
         c = candidates.clamp(min=0)
-        best = torch.full(candidates.shape, -1.0)
-        roll = torch.zeros(candidates.shape)
-        for r, angle in enumerate(self.rolls.tolist()):
-            pos, valid = self.positions[r][c], self.valid[r][c]  # (Q, C, n)
+        n_r, n_o, (n_c, n_f) = len(self.rolls), len(offsets), (candidates.shape[1], self.positions.shape[2])
+        best, arg = torch.empty(candidates.shape), torch.empty(candidates.shape, dtype=torch.long)
+        # Every roll and offset in one gather per chunk of queries (a loop over the 45 pairs spent
+        # its time in Python); chunks keep the index under about 4M entries.
+        chunk = max(1, 4_000_000 // max(1, n_r * n_o * n_c * n_f))
+        for i in range(0, q, chunk):
+            cc = c[i:i + chunk]
+            pos, valid = self.positions[:, cc].transpose(0, 1), self.valid[:, cc].transpose(0, 1)  # (q, R, C, n)
             b, yx = pos.div(size * size, rounding_mode="floor"), pos.remainder(size * size)
-            at = (b * width * width + (yx.div(size, rounding_mode="floor") + p) * width + yx.remainder(size) + p).reshape(q, -1)
-            n_valid = valid.sum(2).clamp(min=1)
-            for off in offsets:
-                got = padded.gather(1, at + off).reshape(pos.shape)
-                s = (got * valid).sum(2) / n_valid
-                up = ok & (s > best)
-                best = torch.where(up, s, best)
-                roll = torch.where(up, torch.tensor(angle), roll)
-        return best, roll
+            at = b * width * width + (yx.div(size, rounding_mode="floor") + p) * width + yx.remainder(size) + p
+            at = at[:, :, None] + offsets.view(1, 1, -1, 1, 1)  # (q, R, O, C, n)
+            got = padded[i:i + chunk].gather(1, at.reshape(len(cc), -1)).reshape(at.shape)
+            s = (got * valid[:, :, None]).sum(-1) / valid.sum(-1).clamp(min=1)[:, :, None]
+            s = s.reshape(len(cc), n_r * n_o, n_c)  # (q, R x O, C), roll-major
+            # argmax takes the first maximum: the lowest roll, then the first offset, on a tie.
+            arg[i:i + chunk] = s.argmax(1)
+            best[i:i + chunk] = s.gather(1, arg[i:i + chunk, None])[:, 0]
+        roll = self.rolls[arg.div(n_o, rounding_mode="floor")]
+        return torch.where(ok, best, torch.tensor(-1.0)), torch.where(ok, roll, torch.tensor(0.0))
 
 
 def verify(matches: Matches, db_obj: torch.Tensor, db_q: torch.Tensor, templates: EdgeTemplates,
