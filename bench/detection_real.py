@@ -11,7 +11,8 @@ two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refi
 in-plane variants (each crop also rolled by +-7.5 deg: three network passes) and the box-shape
 gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10); and as
 ``+experiment=lmo_synthetic`` matches: one network, the gate at 0.32, and the gradient
-verification of the nearest 50 templates at five rolls (``retrieval.verify=edges``). The network
+verification of the nearest 50 templates at five rolls and nine offsets (``retrieval.verify=edges``),
+its start-up timed twice: cutting the templates' features, then reading them from the cache. The network
 runs in the machine's training precision (bf16 autocast where the CPU has bf16 units, else fp32).
 
 ``python -m bench.detection_real``
@@ -19,6 +20,7 @@ runs in the machine's training precision (bf16 autocast where the CPU has bf16 u
 from __future__ import annotations
 
 import os
+import tempfile
 import time
 from pathlib import Path
 
@@ -70,17 +72,23 @@ def main(max_frames: int = 100) -> dict:
     synthetic = {"k": 10, "aspect_tol": 0.32, "verify": "edges", "verify_k": 50, "verify_rolls": (-10, -5, 5, 10)}
     bf16 = cpu_precision().startswith("bf16")
     out["precision"] = "bf16" if bf16 else "fp32"
+    cache = tempfile.TemporaryDirectory()  # the verification's template features, cut once
     for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset), ("verify_", 1, synthetic)):
         nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
         net = nets[0] if members == 1 else DescriptorEnsemble(nets)
         t0 = time.perf_counter()
-        p = Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", **how)
+        p = Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", cache_dir=cache.name, **how)
         out[f"{tag}load_s"] = time.perf_counter() - t0
+        if tag == "verify_":  # a second start reads them from the cache
+            t0 = time.perf_counter()
+            Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", cache_dir=cache.name, **how)
+            out["verify_cached_load_s"] = time.perf_counter() - t0
         ms, per = _time_detections(p, frames, images)
         out.update({f"{tag}one_median_ms": float(np.median(ms)), f"{tag}one_p90_ms": float(np.percentile(ms, 90)),
                     f"{tag}frame_batched_median_ms": float(np.median(per)),
                     f"{tag}frame_batched_p90_ms": float(np.percentile(per, 90))})
         out["detections"] = len(ms)
+    cache.cleanup()
     return out
 
 
@@ -120,13 +128,14 @@ def report(r: dict) -> str:
         f"| the preset's matching, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
         f"{r['ensemble2_frame_batched_p90_ms']:.2f} | - | - |",
     ] if "ensemble2_one_median_ms" in r else []) + ([
-        f"| `lmo_synthetic`'s matching (one network, gate 0.32, gradient verification of 50 templates x 5 rolls), one "
+        f"| `lmo_synthetic`'s matching (one network, gate 0.32, gradient verification of 50 templates x 5 rolls x 9 offsets), one "
         f"detection per call | {r['verify_one_median_ms']:.2f} | {r['verify_one_p90_ms']:.2f} | - | - |",
         f"| `lmo_synthetic`'s matching, a frame's detections in one call, per detection | "
         f"{r['verify_frame_batched_median_ms']:.2f} | {r['verify_frame_batched_p90_ms']:.2f} | - | - |",
         "",
         f"Predictor start-up with the verification (the templates' gradient features at 5 rolls): "
-        f"{r['verify_load_s']:.1f} s, against {r['load_s']:.1f} s without.",
+        f"{r['verify_load_s']:.1f} s the first time, {r['verify_cached_load_s']:.1f} s from the cache "
+        f"(`paths.cache_dir`), against {r['load_s']:.1f} s without.",
     ] if "verify_one_median_ms" in r else []))
 
 
