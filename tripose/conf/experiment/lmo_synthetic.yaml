@@ -27,8 +27,9 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  # 75 epochs: about 11 min of rendering and 45 min of fit on a 2-core AVX2 CPU in fp32 (36 s an
-  # epoch), within the hour; 150 epochs gave acc_20 0.588 against 0.51-0.53 at 40 (docs/real-photos.md).
+  # 75 epochs: from a fresh clone on a 2-core AVX2-only CPU (fp32, 42 s an epoch), 17 min of
+  # rendering and 50 min of fit; acc_20 0.500 on the real crops. 150 epochs gave 0.588 in twice
+  # the fit (docs/real-photos.md).
   max_epochs: 75
 retrieval:
   k: 10
