@@ -24,9 +24,7 @@ import logging
 import sys
 from dataclasses import replace
 
-import torch
-
-from tripose.analysis.ladder import RUNGS, synthetic_rungs
+from tripose.analysis.ladder import RUNGS, network_inputs, synthetic_rungs
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.samples import SampleSet
 from tripose.data.scene_set import build_scenes
@@ -50,10 +48,6 @@ HELD_OUT_SEED = 1000
 CHOOSING = ("held-out scene crops", RUNGS[2], RUNGS[3])
 
 
-def _inputs(fmt, rgb: torch.Tensor, depth: torch.Tensor, chunk: int = 512) -> list[torch.Tensor]:
-    return [fmt(rgb[i:i + chunk], depth[i:i + chunk]) for i in range(0, len(rgb), chunk)]
-
-
 def measure(run_dir: str, overrides: list[str], out: str | None = None, per_object: int = 100) -> dict:
     """Scores every setting of the grid on each set; returns and writes the table."""
     ckpt, cfg, out_dir = open_run({"run_dir": run_dir, **({"out": out} if out else {})}, overrides, "verify_settings")
@@ -67,7 +61,7 @@ def measure(run_dir: str, overrides: list[str], out: str | None = None, per_obje
         raise ValueError("bench.verify_settings renders held-out scene crops: the run needs a scenes group (scenes=cluttered)")
     net, bf16 = load_ensemble(cfg, ckpt, []), cpu_bf16(cfg)
     db, test, meshes = dm.sets["db"], dm.sets["test"], dm.objects.meshes()
-    index = settings.index(embed(net, _inputs(dm.fmt, db.rgb.float() / 255, db.depth.float()), bf16))
+    index = settings.index(embed(net, network_inputs(dm.fmt, db.rgb.float() / 255, db.depth.float()), bf16))
 
     spec = replace(dm.scenes, seed=dm.scenes.seed + HELD_OUT_SEED, per_object=per_object)
     arrays, _ = build_scenes(meshes, dm.objects.key(), dm.views, dm.patch, spec, dm.cache_dir)
@@ -82,7 +76,7 @@ def measure(run_dir: str, overrides: list[str], out: str | None = None, per_obje
     grid = list(itertools.product(SHARPNESS_GRID, MIN_GRADIENT_GRID, SHIFT_GRID))
     rows: dict[tuple, dict[str, dict[str, float]]] = {g: {} for g in grid}
     for name, (rgb, depth, obj, q, shape) in sets.items():
-        f = embed(net, _inputs(dm.fmt, rgb, depth), bf16)
+        f = embed(net, network_inputs(dm.fmt, rgb, depth), bf16)
         gate = (shape, db.box_aspect()) if settings.aspect_tol is not None else None
         cand = match(index, db.obj, db.q, f, settings.verify_k, aspect=gate, aspect_tol=settings.aspect_tol)
         for sharp, thr, shift in grid:

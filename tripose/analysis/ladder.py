@@ -80,7 +80,7 @@ def _columns(m: dict[str, float]) -> dict[str, float]:
     return out
 
 
-def _inputs(fmt: InputFormat, rgb: torch.Tensor, depth: torch.Tensor, chunk: int = 512) -> list[torch.Tensor]:
+def network_inputs(fmt: InputFormat, rgb: torch.Tensor, depth: torch.Tensor, chunk: int = 512) -> list[torch.Tensor]:
     """Network inputs of (N, 3, S, S) float colour and (N, 1, S, S) depth, by chunks."""
     return [fmt(rgb[i: i + chunk], depth[i: i + chunk]) for i in range(0, len(rgb), chunk)]
 
@@ -103,7 +103,7 @@ def ladder(
         bf16, retrieval: as the run evaluates; cache_dir: where the verification's template
             features are cached (None: not cached).
     """
-    index = retrieval.index(embed(net, _inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
+    index = retrieval.index(embed(net, network_inputs(fmt, db.rgb.float() / 255, db.depth.float()), bf16))
     rows: dict[str, dict[str, float]] = {}
     shapes = template_shapes(db, retrieval)  # the gate's template side, the same for every rung
     edges = edge_templates(db.rgb, db.object_mask(), retrieval, cache_dir)  # and the verification's
@@ -112,7 +112,7 @@ def ladder(
              shape: torch.Tensor) -> Matches:
         # Matched as the run's test matches: its in-plane variants, box-shape gate and verification too
         # (``shape``: each query's box, log(w/h)).
-        f = embed(net, _inputs(fmt, rgb, depth), bf16)
+        f = embed(net, network_inputs(fmt, rgb, depth), bf16)
         # Rolled from 8-bit colour, as tripose.evaluate rolls the stored crops.
         rolled = embed_rolled(net, fmt, (rgb * 255).round().to(torch.uint8), depth, mask, retrieval.inplane_tta, bf16)
         ev = evaluate_descriptors(None, db.obj, db.q, f, test.obj, gt_q, retrieval, names, "x", symmetries, index,
