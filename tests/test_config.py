@@ -73,13 +73,16 @@ def test_in_channels_follow_patch_channels():
         ("augment.inplane_deg=-5", "augment.inplane_deg"),
         ("ema_decay=1.0", "ema_decay"),
         ("ema_decay=0", "ema_decay"),
+        ("early_stop_patience=0", "early_stop_patience"),
+        ("early_stop_patience=2.5", "early_stop_patience"),
+        ("early_stop_patience=5 callbacks.model_checkpoint.monitor=null", "early_stop_patience"),
         ("members=0", "members"),
         ("retrieval.aspect_tol=-0.1", "retrieval.aspect_tol"),
         ("retrieval.aspect_tol=true", "retrieval.aspect_tol"),
     ],
 )
 def test_bad_values_name_their_key(override, key):
-    cfg = compose([override])
+    cfg = compose(override.split())
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         validate(cfg)
 

@@ -116,3 +116,17 @@ def test_logging_the_training_triplets_changes_no_draw(tmp_path):
     acc = EventAccumulator(str(events[0].parent), size_guidance={"images": 0})
     acc.Reload()
     assert [e.step for e in acc.Images("train/triplets")] == [1, 4]  # each epoch's first batch (3 steps an epoch)
+
+
+def test_early_stopping_ends_a_run_whose_metric_stalls(tmp_path):
+    """With a zero learning rate the weights, and so the validation figures, never change: the
+    first epoch stays the best and a patience of 2 ends the run two epochs later (of 8)."""
+    out = tmp_path / "run"
+    cfg = compose(TINY + ["trainer.max_epochs=8", "optimizer.lr=0", "early_stop_patience=2",
+                          f"paths.cache_dir={tmp_path / 'cache'}"], output_dir=out)
+    stop = [c for c in build_trainer(cfg).callbacks if c.__class__.__name__ == "EarlyStopping"]
+    assert len(stop) == 1 and stop[0].monitor == cfg.callbacks.model_checkpoint.monitor and stop[0].patience == 2
+    assert not any(c.__class__.__name__ == "EarlyStopping" for c in build_trainer(compose(TINY)).callbacks)
+    m = run(cfg)
+    assert m["train/epochs"] == 3 and m["train/steps"] == 9  # epochs 0, 1, 2 of 8, 3 steps each
+    assert find_checkpoint(out, "best").name == "epoch_000.ckpt"  # ties never replace the best

@@ -37,6 +37,10 @@ members: 1
 # EMAWeightAveraging): validation, the checkpoints and the test use the average. null = off;
 # 0.999 averages over about the last 1,000 steps (10 epochs of 100 steps).
 ema_decay: null
+# Stop when the checkpoint's metric (callbacks.model_checkpoint.monitor) has not improved for this
+# many epochs; the schedule still runs over trainer.max_epochs, so the best checkpoint is the one a
+# full run would have kept up to that epoch. null = train every epoch.
+early_stop_patience: null
 # Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
 test_best: true
 # Template matching at evaluation (tripose.retrieval): the paper's 1-NN by default. `refine`

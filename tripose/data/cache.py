@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -117,10 +118,13 @@ def load_or_build(
         log.warning(f"tripose: rebuilding cache entry {path}: {problem}")
     # No manifest while the entry is rebuilt: a kill from here on leaves an entry that is refused.
     path.with_suffix(".json").unlink(missing_ok=True)
+    t0 = time.perf_counter()
     arrays = dict(build())
     digest = save_atomic(path, arrays)
     write_json_atomic(path.with_suffix(".json"), {
         "spec": json.loads(_canonical(spec)), "key": cache_key(spec), "file": path.name,
         "bytes": path.stat().st_size, "sha256": digest, "arrays": _arrays_info(arrays),
     })
+    # Where a first run's preparation goes, set by set (the summary table says only built/cache).
+    log.info(f"built {name} in {time.perf_counter() - t0:.0f} s: {path.name}")
     return arrays, False

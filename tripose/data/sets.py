@@ -34,6 +34,7 @@ from tripose.geometry.sampling import (
     random_hemisphere_viewpoints,
 )
 from tripose.render.lighting import LIT_SETS, LightSpec, sample_lights
+from tripose.render.pool import pool_pays
 from tripose.render.settings import render_settings
 
 
@@ -184,7 +185,8 @@ def build_sets(
         views, patch, val, test: the set specifications.
         cache_dir: cache folder.
         names: the sets to prepare (e.g. no rendered ``test`` when real frames are the test).
-        workers: render processes (``prepare.workers``); the sets do not depend on it.
+        workers: render processes (``render_workers``) for the sets large enough to repay their
+            start-up (:func:`tripose.render.pool.pool_pays`); the sets do not depend on it.
         lighting: sampled lights for the sets it names (:mod:`tripose.render.lighting`); the
             others, and every set without it, have the renderer's fixed light.
 
@@ -236,8 +238,9 @@ def build_sets(
                 if lit:  # one generator per set, drawn in view order: any worker count, same lights
                     rng = np.random.default_rng([lighting.seed, LIT_SETS.index(name)])
                     lights = [sample_lights(R, lighting, rng) for R in Rs]
-                a = render_patches(get_renderer() if workers <= 1 else None, meshes, Rs, ds, patch, name, workers,
-                                   lights)
+                pooled = pool_pays(sum(len(r) for r in Rs), workers)  # small sets: this process
+                a = render_patches(None if pooled else get_renderer(), meshes, Rs, ds, patch, name,
+                                   workers if pooled else 1, lights)
                 return fill_backgrounds(a, bg_seed) if bg_seed is not None else a
 
             arrays, hits[name] = load_or_build(cache_dir, name, spec, build)

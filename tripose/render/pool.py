@@ -9,6 +9,7 @@ single process gives, byte for byte (same renderer, same views, same arithmetic)
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
@@ -18,11 +19,30 @@ from tqdm.auto import tqdm
 
 #: Views per task: large enough to amortise the hand-off, small enough to balance the workers.
 CHUNK = 48
+#: Smallest set worth a pool. Each spawned worker imports torch, pyrender and the entry point
+#: and opens its own GL context: about 20 s on a 2-core VM, where a 240-view set took 24 s in
+#: two workers and 5 s in one process. Smaller sets render in the calling process.
+POOL_MIN_VIEWS = 2000
+
+
+def pool_pays(views: int, workers: int) -> bool:
+    """Whether ``workers`` (``render_workers``) processes should render a set of ``views``:
+    more than one asked for, and the set large enough to repay their start-up."""
+    return workers > 1 and views >= POOL_MIN_VIEWS
 
 _worker: dict = {}
 
 
-def _init(meshes: Sequence[trimesh.Trimesh], side: int) -> None:
+def _share_cores(workers: int) -> None:
+    """Gives this worker's Mesa llvmpipe its share of the cores (``LP_NUM_THREADS``, read when
+    the GL context opens), unless the user set it: by default every context starts one
+    rasteriser thread per core, and ``workers`` contexts on as many cores then fight for them
+    (on a 2-core VM the LM-O templates took 73 s in two workers with 2 threads each, 62 s with 1)."""
+    os.environ.setdefault("LP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
+
+
+def _init(meshes: Sequence[trimesh.Trimesh], side: int, workers: int) -> None:
+    _share_cores(workers)
     from tripose.render.renderer import Renderer
 
     _worker.update(meshes=meshes, renderer=Renderer(side, side), current=None)
@@ -68,7 +88,7 @@ def render_in_workers(
     ]
     out: list[list] = [[] for _ in meshes]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
-                             initargs=(list(meshes), side)) as pool:
+                             initargs=(list(meshes), side, workers)) as pool:
         # map keeps the task order; chunks of one object are contiguous, so appending restores it.
         results = pool.map(_run, tasks)
         # One bar over every view of every object (chunks arrive in order, each one object's).
@@ -81,7 +101,9 @@ def render_in_workers(
     return out
 
 
-def _init_scenes(bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool, side: int) -> None:
+def _init_scenes(bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool, side: int,
+                 workers: int) -> None:
+    _share_cores(workers)
     from tripose.render.scene import SceneRenderer
 
     _worker.update(scene_renderer=SceneRenderer(side, bank, textures, shadows))
@@ -102,7 +124,7 @@ def scenes_in_workers(
     if workers < 2:
         raise ValueError(f"scenes_in_workers needs >= 2 workers, got {workers}")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_scenes,
-                             initargs=(list(bank), list(textures), shadows, side)) as pool:
+                             initargs=(list(bank), list(textures), shadows, side, workers)) as pool:
         results = pool.map(_run_scene, [(render, t) for t in tasks])
         return list(tqdm(results, total=len(tasks), desc=f"render scenes ({workers} workers)", unit="object",
                          leave=False))

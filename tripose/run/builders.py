@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import lightning as L
+from lightning.pytorch.callbacks import EarlyStopping
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, ListConfig
@@ -138,6 +139,13 @@ def build_trainer(cfg: DictConfig) -> L.Trainer:
         # Validation, the checkpoints (state_dict) and so the test all see the averaged weights;
         # the raw ones travel in the checkpoint too, for resume=.
         callbacks.append(WeightEMA(decay=float(decay)))
+    patience = cfg.get("early_stop_patience")
+    if patience is not None:
+        # The metric the best checkpoint is kept by, in its direction: a stopped run tests the
+        # best of the epochs it ran, the checkpoint a longer run had kept up to that epoch.
+        ckpt = cfg.callbacks.model_checkpoint
+        callbacks.append(EarlyStopping(monitor=ckpt.monitor, mode=ckpt.get("mode", "min"), patience=int(patience),
+                                       check_on_train_epoch_end=False))
     # The datamodule shards the evaluation queries per rank itself (and every rank needs all the
     # templates), so Lightning must not put DistributedSamplers in front of its loaders.
     return instantiate(cfg.trainer, callbacks=callbacks, logger=instantiate(cfg.logger), use_distributed_sampler=False)

@@ -133,6 +133,11 @@ def validate(cfg: DictConfig) -> None:
     decay = cfg.get("ema_decay")
     if decay is not None and (isinstance(decay, bool) or not isinstance(decay, (int, float)) or not 0 < decay < 1):
         raise ConfigError(f"ema_decay must be in (0, 1) or null (off), got {decay!r}")
+    patience = cfg.get("early_stop_patience")
+    if patience is not None and (isinstance(patience, bool) or not isinstance(patience, int) or patience < 1):
+        raise ConfigError(f"early_stop_patience must be an integer >= 1 or null (off), got {patience!r}")
+    if patience is not None and not (cfg.get("callbacks") or {}).get("model_checkpoint", {}).get("monitor"):
+        raise ConfigError("early_stop_patience watches callbacks.model_checkpoint.monitor, which is not set")
     validate_retrieval(cfg)
 
 

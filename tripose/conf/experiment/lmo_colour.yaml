@@ -15,6 +15,9 @@ defaults:
   - override /noise: fractal
   - override /model: wide
 task_name: lmo_colour
+# Two render processes: the LM-O scans (27k faces) keep one process's GL busy, and on 2 cores
+# the 4,984 templates took 62 s in two against 104 s in one (small sets stay in-process).
+render_workers: 2
 members: 2
 data:
   root: ${paths.data_dir}/lmo

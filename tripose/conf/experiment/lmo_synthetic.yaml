@@ -18,6 +18,9 @@ defaults:
   - override /model: wide
   - override /scenes: cluttered
 task_name: lmo_synthetic
+# Two render processes: the LM-O scans (27k faces) keep one process's GL busy, and on 2 cores
+# the 4,984 templates took 62 s in two against 104 s in one (small sets stay in-process).
+render_workers: 2
 data:
   root: ${paths.data_dir}/lmo
   crop: box
@@ -31,6 +34,10 @@ trainer:
   # rendering and 50 min of fit; acc_20 0.500 on the real crops. 150 epochs gave 0.588 in twice
   # the fit (docs/real-photos.md).
   max_epochs: 75
+# Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans 75): the
+# 75-epoch run's best epoch was 49, so it stops after 64 and tests the same checkpoint; the
+# 150-epoch run's (88) would have stopped after 103. A patience of 10 ended that one at 62.
+early_stop_patience: 15
 retrieval:
   k: 10
   aspect_tol: 0.32
