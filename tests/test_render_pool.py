@@ -7,8 +7,8 @@ import pytest
 from tripose.data.samples import EvalSpec, PatchSpec, ViewSpec
 from tripose.data.sets import build_sets
 from tripose.data.toy import ToyObjects
-from tripose.render.lighting import LightSpec
 from tripose.render import pool
+from tripose.render.lighting import LightSpec
 from tripose.render.pool import render_in_workers
 
 

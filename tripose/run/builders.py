@@ -6,9 +6,9 @@ from __future__ import annotations
 from dataclasses import replace
 
 import lightning as L
-from lightning.pytorch.callbacks import EarlyStopping
 import torch
 from hydra.utils import instantiate
+from lightning.pytorch.callbacks import EarlyStopping
 from omegaconf import DictConfig, ListConfig
 
 from tripose.augment.inplane import InplaneJitter
