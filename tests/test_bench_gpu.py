@@ -2,6 +2,8 @@
 LM-O batch bench builds and times its stages, and the reports render what was measured."""
 from __future__ import annotations
 
+import json
+
 import torch
 
 from bench import gpu, lmo_recipe
@@ -28,9 +30,30 @@ def test_lmo_recipe_section_gives_the_verdict_against_30_minutes():
          "test/classification": 0.9, "test/acc_10": 0.1, "test/acc_20": 0.5, "test/acc_40": 0.8, "test/acc_20_all": 0.45,
          "test/mean_angle_err": 35.0}
     text = lmo_recipe.report(r)
-    assert "**NOT met**" in text and "48.3 min" in text and "| 0.900 | 0.500 | 0.450 |" in text
+    assert "`lmo_colour` **NOT met** (48.3 min)" in text and "| 0.900 | 0.500 | 0.450 |" in text
     assert "**met**" in lmo_recipe.report({**r, "wall_s": 1700.0})
     assert "(150 epochs)" in text and "(2 networks x 80 epochs)" in lmo_recipe.report({**r, "epochs": 80.0, "networks": 2.0})
+    # Several presets: one row and one verdict each, each row naming its machine.
+    both = lmo_recipe.report(r, {**r, "experiment": "lmo_synthetic", "machine": "AMD EPYC, 2 cores", "wall_s": 3300.0,
+                                 "note": "early stopping"})
+    assert "`lmo_colour` **NOT met** (48.3 min); `lmo_synthetic` **NOT met** (55.0 min)" in both
+    assert "| `+experiment=lmo_synthetic` (150 epochs), abc1234, AMD EPYC, 2 cores | 55.0 min |" in both
+    assert "`lmo_synthetic`: early stopping" in both
+
+
+def test_lmo_recipe_records_each_preset_in_its_own_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(lmo_recipe, "RESULT", tmp_path / "lmo_recipe.json")
+    run = tmp_path / "run"
+    run.mkdir()
+    m = {"time/prepare_s": 600.0, "time/fit_s": 2400.0, "train/epochs": 65.0, **{k: 0.5 for k in lmo_recipe.KEYS}}
+    (run / "metrics.json").write_text(json.dumps(m))
+    lmo_recipe.record(run, 3100.0, "abc1234", experiment="lmo_synthetic")
+    assert not (tmp_path / "lmo_recipe.json").exists()
+    saved = json.loads((tmp_path / "lmo_recipe-lmo_synthetic.json").read_text())
+    assert saved["experiment"] == "lmo_synthetic" and saved["fit_s"] == 2400.0 and "cores" in saved["machine"]
+    lmo_recipe.record(run, 2000.0, "abc1234")
+    text = lmo_recipe.section()
+    assert text.index("`+experiment=lmo_colour`") < text.index("`+experiment=lmo_synthetic`")  # the issue's preset first
 
 
 def test_lmo_batch_bench_times_the_presets_stages():
