@@ -66,6 +66,21 @@ GPU_HOWTO = ("Measured by `make bench-gpu` (bench/gpu.py, sized for under 5 minu
              "(`bench/results/gpu.json`) appear here on the next `make bench`.")
 
 
+NOTES = ROOT / "bench" / "notes.md"
+
+
+def hand_notes() -> str:
+    """bench/notes.md (figures measured outside ``make bench``) as a section of the generated
+    page: its title becomes a ``##`` heading and its sections ``###`` ones, so a new ``make bench``
+    keeps them instead of overwriting them."""
+    if not NOTES.is_file():
+        return ""
+    lines = NOTES.read_text().strip().split("\n")
+    out = ["## Measured by hand (`bench/notes.md`)" if i == 0 and ln.startswith("# ") else
+           ("#" + ln if ln.startswith("## ") else ln) for i, ln in enumerate(lines)]
+    return "\n".join(out)
+
+
 def gpu_section() -> str:
     """The GPU figures of the last ``make bench-gpu`` (bench/results/gpu.json), else how to get them."""
     from bench import gpu
@@ -183,6 +198,7 @@ def main() -> None:
     sections += mem_section
     # --- GPU ----------------------------------------------------------------------------------
     sections.append(lmo_recipe.section())  # recorded by `python -m bench.lmo_recipe` (an hour: not run here)
+    sections += [s for s in (hand_notes(),) if s]
     sections.append(gpu_section())
     write_text_atomic(ROOT / "bench" / "results" / "benchmarks.json", json.dumps(results, indent=2))
     doc = "\n\n".join(

@@ -69,3 +69,19 @@ def test_lmo_batch_bench_times_the_presets_stages():
     assert "FractalNoise" in " ".join(names) and all(r["ms"] > 0 for r in rows)
     text = lmo_batch.report(rows, whole)
     assert f"{100 * whole['ratio']:.1f}%" in text and text.count("\n| ") == len(rows) + 1
+
+
+def test_make_bench_keeps_the_figures_measured_by_hand(tmp_path, monkeypatch):
+    """bench/notes.md joins the generated page with its headings one level down: a new make bench
+    writes it again instead of dropping what no bench module measures."""
+    from bench import run
+
+    assert run.NOTES.is_file() and "## Rendering" in run.NOTES.read_text()
+    notes = tmp_path / "notes.md"
+    notes.write_text("# Benchmarks measured by hand\n\nintro\n\n## Rendering\n\n| a | b |\n")
+    monkeypatch.setattr(run, "NOTES", notes)
+    text = run.hand_notes()
+    assert text.splitlines()[0] == "## Measured by hand (`bench/notes.md`)" and "\n### Rendering\n" in text
+    assert "intro" in text and "| a | b |" in text
+    monkeypatch.setattr(run, "NOTES", tmp_path / "none.md")
+    assert run.hand_notes() == ""
