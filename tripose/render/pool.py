@@ -30,6 +30,7 @@ def pool_pays(views: int, workers: int) -> bool:
     more than one asked for, and the set large enough to repay their start-up."""
     return workers > 1 and views >= POOL_MIN_VIEWS
 
+
 _worker: dict = {}
 
 
