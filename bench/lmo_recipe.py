@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench.machine import cpu_and_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "bench" / "results" / "lmo_recipe.json"
@@ -34,25 +34,12 @@ def result_path(experiment: str) -> Path:
     return RESULT if experiment == DEFAULT else RESULT.with_name(f"lmo_recipe-{experiment}.json")
 
 
-def machine() -> str:
-    """The CPU's model name and core count (what the wall time depends on)."""
-    name = platform.processor() or "CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{name}, {os.cpu_count()} cores"
-
-
 def record(run_dir: Path, wall_s: float, commit: str, note: str = "", experiment: str = DEFAULT) -> dict:
     """The run's figures and times, written to :func:`result_path` (atomically)."""
     m = json.loads((run_dir / "metrics.json").read_text())
     # A members=K run trains its other networks after the first: their time is fit time too.
     fit = m["time/fit_s"] + m.get("time/members_s", 0.0)
-    out = {"experiment": experiment, "commit": commit, "machine": machine(), "wall_s": wall_s,
+    out = {"experiment": experiment, "commit": commit, "machine": cpu_and_cores(), "wall_s": wall_s,
            "prepare_s": m["time/prepare_s"], "fit_s": fit, "epochs": m["train/epochs"],
            "networks": m.get("eval/networks", 1.0), "note": note, **{k: m[k] for k in KEYS}}
     path = result_path(experiment)

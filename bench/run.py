@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
-import platform
 import statistics
 from pathlib import Path
 
@@ -22,6 +20,7 @@ from bench import (
     time_to_accuracy,
     training,
 )
+from bench.machine import cpu_and_cores
 from tripose.data.atomic import write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,19 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def machine() -> str:
     """CPU model, cores, torch version and threads, for every figure's context."""
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:  # AMX (bf16 matrix units) speeds the network's step more than batch generation
-        amx = " with AMX" if "amx_bf16" in Path("/proc/cpuinfo").read_text() else ""
-    except OSError:
-        amx = ""
-    return f"{cpu}{amx}, {os.cpu_count()} cores, torch {torch.__version__}, {torch.get_num_threads()} threads"
+    return f"{cpu_and_cores()}, torch {torch.__version__}, {torch.get_num_threads()} threads"
 
 
 def other_machines() -> list[dict]:
