@@ -35,7 +35,8 @@ def result_path(experiment: str) -> Path:
 
 
 def record(run_dir: Path, wall_s: float, commit: str, note: str = "", experiment: str = DEFAULT) -> dict:
-    """The run's figures and times, written to :func:`result_path` (atomically)."""
+    """The run's figures and times, and this machine's CPU (record where the run ran), written to
+    :func:`result_path` (atomically)."""
     m = json.loads((run_dir / "metrics.json").read_text())
     # A members=K run trains its other networks after the first: their time is fit time too.
     fit = m["time/fit_s"] + m.get("time/members_s", 0.0)
