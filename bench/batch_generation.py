@@ -84,14 +84,9 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     filled = noise.fill_batch(rgb_r, depth_r, mask_r)
 
     def pack_out() -> None:
-        # as make_batch does: templates stored as bfloat16 are copied straight in, float16 converted
         x = torch.empty((3 * batch, 2 + 2, 64, 64), dtype=ds.input_dtype)
         fmt(*filled, out=x[:batch])
-        for j, idx in ((1, p), (2, k)):
-            if ds.db_x.dtype == x.dtype:
-                torch.index_select(ds.db_x, 0, idx, out=x[j * batch: (j + 1) * batch])
-            else:
-                x[j * batch: (j + 1) * batch] = torch.index_select(ds.db_x, 0, idx)
+        ds.copy_templates(x, p, k)
 
     calls = [
         ("triplet sampling (nearest template to the rolled pose)", lambda: sampler.sample(batch, roll)),

@@ -153,11 +153,8 @@ class TripletBatches(IterableDataset):
         x = torch.empty((3 * n, *self.db_x.shape[1:]), dtype=self.input_dtype)
         self.fmt(rgb_a, depth_a, out=x[:n])
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
-        for j, (role, idx) in enumerate((("puller", p), ("pusher", k)), start=1):
-            if self.db_x.dtype == x.dtype:
-                torch.index_select(self.db_x, 0, idx, out=x[j * n: (j + 1) * n])
-            else:
-                x[j * n: (j + 1) * n] = torch.index_select(self.db_x, 0, idx)
+        self.copy_templates(x, p, k)
+        for role, idx in (("puller", p), ("pusher", k)):
             if return_raw:
                 raw.update({f"rgb_{role}": db.rgb[idx].float() / 255, f"depth_{role}": db.depth[idx].float()})
         batch = {
@@ -166,6 +163,18 @@ class TripletBatches(IterableDataset):
             "q_anchor": q_a, "q_pusher": db.q[k],
         }
         return (batch, raw) if return_raw else batch
+
+
+    def copy_templates(self, x: torch.Tensor, p: torch.Tensor, k: torch.Tensor) -> None:
+        """Writes the pullers' and pushers' input planes, templates ``p`` and ``k`` (B,), into
+        ``x[B:2B]`` and ``x[2B:]`` of a (3B, C, S, S) batch: straight in where the stored planes
+        have the batch's dtype (bfloat16), else converted (float16 into float32)."""
+        n = len(p)
+        for j, idx in ((1, p), (2, k)):
+            if self.db_x.dtype == x.dtype:
+                torch.index_select(self.db_x, 0, idx, out=x[j * n: (j + 1) * n])
+            else:
+                x[j * n: (j + 1) * n] = torch.index_select(self.db_x, 0, idx)
 
 
 class EvalBatches(Dataset):
