@@ -143,6 +143,31 @@ def test_wide_model_shapes_and_bad_sizes():
         net(torch.randn(2, 3, 64, 64))
 
 
+def test_wide_model_pools_before_its_relu_with_the_same_training():
+    """ConvNet pools before each ReLU (the cheaper order); a copy in the textbook order (ReLU,
+    then pool) trains to bit-identical weights, ties in constant regions included."""
+    import copy
+
+    from tripose.models.convnet import ConvNet
+
+    torch.manual_seed(0)
+    net = ConvNet(in_channels=3, descriptor_dim=8, patch_size=32, widths=(8, 16))
+    assert [type(m).__name__ for m in net.features][:4] == ["Conv2d", "BatchNorm2d", "MaxPool2d", "ReLU"]
+    ref = copy.deepcopy(net)
+    layers = list(ref.features)
+    ref.features = torch.nn.Sequential(*[layers[i + j] for i in range(0, len(layers), 4) for j in (0, 1, 3, 2)])
+    x = torch.rand(24, 3, 32, 32)
+    x[:8, :, :12] = 0.5  # flat patches: equal values in the pooling windows
+    for model in (net, ref):
+        opt = torch.optim.Adam(model.parameters(), 1e-2)
+        for _ in range(3):
+            opt.zero_grad()
+            model(x).pow(2).sum().backward()
+            opt.step()
+    for (k, a), b in zip(net.state_dict().items(), ref.state_dict().values()):
+        assert torch.equal(a, b), k
+
+
 @pytest.mark.parametrize("pool", ["flatten", "global"])
 def test_residual_model_shapes_identity_start_and_learning(pool):
     """model=resnet: (B, C, S, S) -> (B, D) at 64 and 96 pixels; each block starts as the
