@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tripose.augment.occlusion import Occlusion
+import torch.nn.functional as F
+
+from tripose.augment.occlusion import Occlusion, scale_shift_grid
 
 S = 32
 
@@ -52,6 +54,20 @@ def test_photos_are_left_alone_and_draws_replay():
     for x, y in zip(a, b):
         assert torch.equal(x, y)
     assert not torch.equal(a[3], c[3])
+
+
+def test_placement_grid_is_affine_grids():
+    """The occluders' grid, built per axis, holds the values F.affine_grid gives for the same
+    scale-and-shift maps (the batched product it replaces)."""
+    g = torch.Generator().manual_seed(0)
+    a = torch.empty(300).uniform_(0.8, 2.0, generator=g)
+    tx, ty = torch.randn(300, generator=g), torch.randn(300, generator=g)
+    theta = torch.zeros(300, 2, 3)
+    theta[:, 0, 0] = theta[:, 1, 1] = a
+    theta[:, 0, 2], theta[:, 1, 2] = tx, ty
+    for size in (S, 64, 17):
+        ref = F.affine_grid(theta, [300, 1, size, size], align_corners=False)
+        torch.testing.assert_close(scale_shift_grid(a, tx, ty, size), ref, rtol=0, atol=1e-6)
 
 
 def test_clutter_paints_the_occluders():

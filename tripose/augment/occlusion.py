@@ -15,6 +15,27 @@ import torch
 import torch.nn.functional as F
 
 
+def scale_shift_grid(a: torch.Tensor, tx: torch.Tensor, ty: torch.Tensor, size: int) -> torch.Tensor:
+    """``F.affine_grid`` of the maps ``[[a, 0, tx], [0, a, ty]]`` (align_corners=False), built
+    from one row per axis.
+
+    Args:
+        a, tx, ty: (N,) scale and shifts, normalised coordinates.
+        size: the square grid's side S.
+
+    Returns:
+        (N, S, S, 2) sampling grid, (x, y) last.
+    """
+    # affine_grid's batched product of every pixel with a 2x3 map took 7 ms for the ~120
+    # placements of a batch; with no rotation, x depends on the column alone and y on the row.
+    # The same arithmetic (pixel centre times scale, plus shift) gives its values bit for bit.
+    n = len(a)
+    base = torch.linspace(-1, 1, size) * (size - 1) / size  # pixel centres, as affine_grid's
+    gx = (base * a[:, None] + tx[:, None])[:, None, :].expand(n, size, size)
+    gy = (base * a[:, None] + ty[:, None])[:, :, None].expand(n, size, size)
+    return torch.stack([gx, gy], -1)
+
+
 class Occlusion:
     """Random occluders over (B, ., S, S) anchors.
 
@@ -82,11 +103,7 @@ class Occlusion:
         paint_clutter = torch.rand(n * t, generator=g) < self.p_clutter
         clutter_idx = torch.randint(max(1, 0 if clutter_rgb is None else len(clutter_rgb)), (n * t,), generator=g)
         # Output pixel -> occluder pixel: undo the move, then the scaling (normalised coordinates).
-        theta = torch.zeros(n * t, 2, 3)
-        theta[:, 0, 0] = theta[:, 1, 1] = 1 / scale
-        theta[:, 0, 2] = -radius * torch.cos(angle) / scale
-        theta[:, 1, 2] = -radius * torch.sin(angle) / scale
-        grid = F.affine_grid(theta, [n * t, 1, s, s], align_corners=False)
+        grid = scale_shift_grid(1 / scale, -radius * torch.cos(angle) / scale, -radius * torch.sin(angle) / scale, s)
         occ = F.grid_sample(shapes_mask[src].float(), grid, mode="nearest", align_corners=False) > 0.5
         anchor = mask[rows].repeat_interleave(t, 0)
         area = anchor.flatten(1).sum(1).clamp(min=1)

@@ -56,14 +56,15 @@ class RealBackgrounds(BackgroundNoise):
         g = self.generator
         img = torch.randint(len(self.rgb), (batch,), generator=g)
         pick = torch.rand(batch, generator=g)
-        centre = torch.zeros(batch, 2)
-        surface = torch.zeros(batch)
-        for i in range(batch):
-            valid = self._valid[int(img[i])]
-            flat = int(valid[min(int(pick[i] * len(valid)), len(valid) - 1)])
-            h, w = self.depth[int(img[i])].shape
-            centre[i] = torch.tensor([flat % w, flat // w], dtype=torch.float32)
-            surface[i] = float(self.depth[int(img[i])].flat[flat])
+        # The per-crop work in NumPy, not torch scalars (a few ms a batch of Python overhead);
+        # the pick times the count is rounded to float32, as the tensor product was.
+        k = img.numpy()
+        counts = np.array([len(self._valid[i]) for i in k])
+        at = np.minimum((pick.numpy() * counts.astype(np.float32)).astype(np.int64), counts - 1)
+        flat = np.array([self._valid[i][j] for i, j in zip(k, at)], np.int64)
+        width = np.array([self.depth[i].shape[1] for i in k])
+        centre = torch.from_numpy(np.stack([flat % width, flat // width], 1).astype(np.float32))
+        surface = torch.from_numpy(np.array([self.depth[i].flat[j] for i, j in zip(k, flat)], np.float32))
         gap = torch.rand(batch, generator=g) * self.max_gap
         return {
             "image": img, "centre": centre, "z_obj": (surface - self.cube / 2 - gap).clamp(min=self.cube),
@@ -72,20 +73,25 @@ class RealBackgrounds(BackgroundNoise):
 
     def draw(self, params, x):
         b, size = x.shape[0], x.shape[-1]
-        rgb_out = np.zeros((b, 3, size, size), np.float32)
-        depth_out = np.ones((b, 1, size, size), np.float32)
-        for i in range(b):
-            k = int(params["image"][i])
-            u, v = params["centre"][i].tolist()
-            z_obj = float(params["z_obj"][i])
-            scale = self.fx * self.cube / z_obj / size  # source pixels per patch pixel
-            sx = -scale if bool(params["flip"][i]) else scale
-            c = (size - 1) / 2
-            M = np.array([[sx, 0, u - sx * c], [0, scale, v - scale * c]], np.float32)  # patch -> source
-            flags = cv2.WARP_INVERSE_MAP
-            rgb = cv2.warpAffine(self.rgb[k], M, (size, size), flags=flags | cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-            z = cv2.warpAffine(self.depth[k], M, (size, size), flags=flags | cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
-            d = (z - (z_obj - self.cube / 2)) / self.cube
-            rgb_out[i] = rgb.transpose(2, 0, 1)
-            depth_out[i, 0] = np.where(z > 0, np.clip(d, 0, 1), 1.0)
-        return torch.from_numpy(rgb_out), torch.from_numpy(depth_out)
+        rgb_out = np.empty((b, size, size, 3), np.float32)  # the images' float32 colour, pixel-interleaved
+        z = np.empty((b, size, size), np.float32)
+        # Patch -> source maps for all crops at once, in float64 as the per-crop arithmetic was.
+        z_obj = params["z_obj"].numpy().astype(np.float64)
+        u, v = params["centre"].numpy().astype(np.float64).T
+        scale = self.fx * self.cube / z_obj / size  # source pixels per patch pixel
+        sx = np.where(params["flip"].numpy(), -scale, scale)
+        c = (size - 1) / 2
+        maps = np.zeros((b, 2, 3), np.float32)
+        maps[:, 0, 0], maps[:, 0, 2], maps[:, 1, 1], maps[:, 1, 2] = sx, u - sx * c, scale, v - scale * c
+        flags = cv2.WARP_INVERSE_MAP
+        for i, k in enumerate(params["image"].tolist()):
+            cv2.warpAffine(self.rgb[k], maps[i], (size, size), dst=rgb_out[i], flags=flags | cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REFLECT)
+            cv2.warpAffine(self.depth[k], maps[i], (size, size), dst=z[i], flags=flags | cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_REFLECT)
+        near = (z_obj - self.cube / 2).astype(np.float32)[:, None, None]  # the cube's front, float32 as before
+        d = (z - near) / np.float32(self.cube)
+        depth = np.where(z > 0, np.clip(d, 0, 1), np.float32(1.0))
+        # Planar, as the fill and the colour jitter after it expect (their results then match
+        # bit for bit; a channels-last view changed the last digit of their arithmetic).
+        return torch.from_numpy(rgb_out).permute(0, 3, 1, 2).contiguous(), torch.from_numpy(depth).unsqueeze(1)
