@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-
 import torch.nn.functional as F
 
 from tripose.augment.occlusion import Occlusion, scale_shift_grid
