@@ -48,13 +48,21 @@ class RealClutter:
         src = torch.randint(len(self.rgb), (len(rows),), generator=generator)
         shifts = s // 2 + torch.randint(-(s // 4), s // 4 + 1, (len(rows), 2), generator=generator)
         flips = torch.rand(len(rows), generator=generator) < 0.5
-        rgb, depth = rgb.clone(), depth.clone()
-        for r, j, (dy, dx), flip in zip(rows.tolist(), src.tolist(), shifts.tolist(), flips.tolist()):
-            bg_rgb = torch.roll(self.rgb[j].float() / 255, (dy, dx), dims=(1, 2))
-            bg_depth = torch.roll(self.depth[j].float(), (dy, dx), dims=(1, 2))
-            if flip:
-                bg_rgb, bg_depth = bg_rgb.flip(-1), bg_depth.flip(-1)
-            m = mask[r]
-            rgb[r] = torch.where(m, rgb[r], bg_rgb)
-            depth[r] = torch.where(m, depth[r], bg_depth)
+        # All rows at once: each background is its crop rolled by (dy, dx) and maybe mirrored, a
+        # pure re-indexing, so one gather of (row, column) indices per row does it (the per-row
+        # torch.roll loop cost ~10 ms a batch in Python and small-tensor overhead).
+        k = torch.arange(s)
+        ys = (k[None, :] - shifts[:, :1]) % s  # (n, S): out row y comes from row y - dy
+        xs = (k[None, :] - shifts[:, 1:]) % s
+        xs = torch.where(flips[:, None], xs.flip(1), xs)
+        pixel = (ys[:, :, None] * s + xs[:, None, :]).flatten(1)  # (n, S * S) source pixels
+        n = len(rows)
+
+        def background(source: torch.Tensor) -> torch.Tensor:  # (n, C, S, S) float, the sources rolled
+            bg = torch.index_select(source, 0, src).flatten(2)
+            return torch.gather(bg, 2, pixel[:, None, :].expand(-1, bg.shape[1], -1)).view(n, -1, s, s).float()
+
+        m = torch.index_select(mask, 0, rows)
+        rgb = rgb.index_copy(0, rows, torch.where(m, torch.index_select(rgb, 0, rows), background(self.rgb) / 255))
+        depth = depth.index_copy(0, rows, torch.where(m, torch.index_select(depth, 0, rows), background(self.depth)))
         return rgb, depth

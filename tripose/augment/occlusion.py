@@ -104,8 +104,9 @@ class Occlusion:
         clutter_idx = torch.randint(max(1, 0 if clutter_rgb is None else len(clutter_rgb)), (n * t,), generator=g)
         # Output pixel -> occluder pixel: undo the move, then the scaling (normalised coordinates).
         grid = scale_shift_grid(1 / scale, -radius * torch.cos(angle) / scale, -radius * torch.sin(angle) / scale, s)
-        occ = F.grid_sample(shapes_mask[src].float(), grid, mode="nearest", align_corners=False) > 0.5
-        anchor = mask[rows].repeat_interleave(t, 0)
+        # Gathers by index_select (whole rows), not plain indexing's per-element kernel.
+        occ = F.grid_sample(torch.index_select(shapes_mask, 0, src).float(), grid, mode="nearest", align_corners=False) > 0.5
+        anchor = torch.index_select(mask, 0, rows).repeat_interleave(t, 0)
         area = anchor.flatten(1).sum(1).clamp(min=1)
         cover = (occ & anchor).flatten(1).sum(1) / area
         ok = ((cover >= self.min_fraction) & (cover <= self.max_fraction)).view(n, t)
@@ -114,15 +115,15 @@ class Occlusion:
         rows, pick = rows[has], pick[has]
         if len(rows) == 0:
             return rgb, depth, mask, fraction
-        occ = occ[pick]
-        colour = F.grid_sample(shapes_rgb[src[pick]].float() / 255, grid[pick], mode="bilinear", align_corners=False)
+        occ, grid, src = torch.index_select(occ, 0, pick), torch.index_select(grid, 0, pick), src[pick]
+        colour = F.grid_sample(torch.index_select(shapes_rgb, 0, src).float() / 255, grid, mode="bilinear", align_corners=False)
         if clutter_rgb is not None and len(clutter_rgb):
             use = paint_clutter[pick]
             colour[use] = clutter_rgb[clutter_idx[pick][use]].float() / 255
-        occ_depth = F.grid_sample(shapes_depth[src[pick]].float(), grid[pick], mode="nearest", align_corners=False)
-        rgb, depth, mask = rgb.clone(), depth.clone(), mask.clone()
-        rgb[rows] = torch.where(occ, colour, rgb[rows])
-        depth[rows] = torch.where(occ, occ_depth * 0.5, depth[rows])  # in front of the anchor's object
-        mask[rows] = mask[rows] & ~occ
+        occ_depth = F.grid_sample(torch.index_select(shapes_depth, 0, src).float(), grid, mode="nearest", align_corners=False)
+        rgb = rgb.index_copy(0, rows, torch.where(occ, colour, torch.index_select(rgb, 0, rows)))
+        # In front of the anchor's object.
+        depth = depth.index_copy(0, rows, torch.where(occ, occ_depth * 0.5, torch.index_select(depth, 0, rows)))
+        mask = mask.index_copy(0, rows, torch.index_select(mask, 0, rows) & ~occ)
         fraction[rows] = cover[pick]
         return rgb, depth, mask, fraction
