@@ -194,6 +194,39 @@ def test_real_crop_surroundings_behind_rendered_anchors():
     assert train.rgb.is_contiguous() and torch.equal(train.rgb, rgb0)  # the caller's set is left as it was
 
 
+def test_real_clutter_is_a_rolled_and_mirrored_photo():
+    """Each cluttered patch's background is one real crop rolled by its drawn (dy, dx) and, if
+    drawn, mirrored left-right (torch.roll and flip, the definition); the object stays."""
+    s, n = 16, 40
+    g = torch.Generator().manual_seed(0)
+    crops = torch.randint(256, (5, 3, s, s), generator=g, dtype=torch.uint8)
+    crop_depth = torch.rand(5, 1, s, s, generator=g).half()
+    rgb, depth = torch.rand(n, 3, s, s, generator=g), torch.rand(n, 1, s, s, generator=g)
+    mask = torch.zeros(n, 1, s, s, dtype=torch.bool)
+    mask[:, :, 5:9, 6:11] = True
+    rendered = torch.arange(n) % 3 != 0
+    clutter = RealClutter(crops, crop_depth, 0.7)
+    state = torch.Generator().manual_seed(7).get_state()
+    g.set_state(state)
+    out_rgb, out_depth = clutter(rgb, depth, mask, rendered, g)
+    g.set_state(state)  # replay the draws, in RealClutter's order
+    use = rendered & (torch.rand(n, generator=g) < 0.7)
+    rows = use.nonzero().squeeze(1)
+    src = torch.randint(5, (len(rows),), generator=g)
+    shifts = s // 2 + torch.randint(-(s // 4), s // 4 + 1, (len(rows), 2), generator=g)
+    flips = torch.rand(len(rows), generator=g) < 0.5
+    assert 0 < len(rows) < n and flips.any() and (~flips).any()
+    for r, j, (dy, dx), flip in zip(rows.tolist(), src.tolist(), shifts.tolist(), flips.tolist()):
+        bg_rgb = torch.roll(crops[j].float() / 255, (dy, dx), dims=(1, 2))
+        bg_depth = torch.roll(crop_depth[j].float(), (dy, dx), dims=(1, 2))
+        if flip:
+            bg_rgb, bg_depth = bg_rgb.flip(-1), bg_depth.flip(-1)
+        torch.testing.assert_close(out_rgb[r], torch.where(mask[r], rgb[r], bg_rgb), rtol=0, atol=0)
+        torch.testing.assert_close(out_depth[r], torch.where(mask[r], depth[r], bg_depth), rtol=0, atol=0)
+    untouched = ~use
+    assert torch.equal(out_rgb[untouched], rgb[untouched]) and torch.equal(out_depth[untouched], depth[untouched])
+
+
 def test_real_anchors_surroundings_swapped_within_their_silhouette():
     """data.p_real_swap: a real anchor with a silhouette keeps the photo's pixels inside it and
     gets the background fill (here real clutter of the other photo) outside it, in the share p of
