@@ -41,7 +41,7 @@ class ConvNet(nn.Module):
             conv = nn.Conv2d(c, w, 5, stride=2, padding=2, bias=False) if i == 0 else nn.Conv2d(c, w, 3, padding=1, bias=False)
             # Pool before the ReLU: max and ReLU commute (both monotone), so outputs and gradients
             # are bit-identical to conv -> BN -> ReLU -> pool, and the ReLU and its backward touch
-            # a quarter of the pixels (the fp32 step on 2 cores: about 5% faster).
+            # a quarter of the pixels (the fp32 step on 2 cores: about 3% faster).
             layers += [conv, nn.BatchNorm2d(w), nn.MaxPool2d(2), nn.ReLU(inplace=True)]
             c = w
         side = patch_size // (2 ** n)
