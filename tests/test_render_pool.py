@@ -49,3 +49,34 @@ def test_sets_too_small_for_a_pool_render_in_this_process(tmp_path, monkeypatch)
                             names=("db", "val"), workers=2)
     assert len(sets["db"]) == 25 * 7 < pool.POOL_MIN_VIEWS and not any(hits.values())
     assert pool.pool_pays(pool.POOL_MIN_VIEWS, 2) and not pool.pool_pays(pool.POOL_MIN_VIEWS, 1)
+
+
+def test_workers_leave_the_parent_main_module_alone(tmp_path):
+    """Under ``python -m <entry point>`` the render workers do not import the entry point again
+    (its imports are seconds of each pool's start-up); the parent's ``__main__`` keeps its spec."""
+    import os
+    import subprocess
+    import sys
+
+    marks = tmp_path / "imports.txt"
+    (tmp_path / "entry.py").write_text(f'''
+import os
+with open({str(marks)!r}, "a") as f:  # one line per process that imports this module
+    f.write(str(os.getpid()) + "\\n")
+if __name__ == "__main__":
+    from functools import partial
+    import sys
+    import numpy as np, trimesh
+    from tripose.data.samples import PatchSpec
+    from tripose.data.sets import render_views
+    from tripose.render.pool import render_in_workers
+    spec = sys.modules["__main__"].__spec__
+    out = render_in_workers([trimesh.creation.box(extents=(0.1, 0.1, 0.1))], [np.eye(3)[None].repeat(4, 0)],
+                            [np.full(4, 0.6)], 64, partial(render_views, patch=PatchSpec(size=32)), 2)
+    assert out[0][0]["rgb"].shape == (4, 3, 32, 32) and out[0][0]["mask"].any()
+    assert sys.modules["__main__"].__spec__ is spec and spec.name == "entry"
+''')
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    done = subprocess.run([sys.executable, "-m", "entry"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert len(marks.read_text().split()) == 1  # the parent alone; each worker would add its own line

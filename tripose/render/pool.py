@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 
 import numpy as np
 import trimesh
@@ -32,6 +34,29 @@ def pool_pays(views: int, workers: int) -> bool:
 
 
 _worker: dict = {}
+
+
+@contextmanager
+def _spawn_without_main() -> Iterator[None]:
+    """While open, spawned children leave the parent's ``__main__`` alone.
+
+    A spawned child first re-imports the parent's main module (``tripose.train`` with Lightning,
+    Hydra and the whole pipeline, under ``python -m tripose.train``), then the modules its tasks
+    need. The workers' tasks and initialisers are functions of tripose's own modules, so the
+    main module is dead weight: about 4 s of each pool's start-up here (a two-worker pool took
+    10.3-10.5 s under the entry point's imports, 5.7-6.8 s without). multiprocessing skips it
+    when ``__main__`` has neither a module spec nor a file, as in an interactive session; both
+    are hidden while the workers start and put back at once.
+    """
+    main = sys.modules["__main__"]
+    saved = {k: main.__dict__[k] for k in ("__spec__", "__file__") if k in main.__dict__}
+    main.__spec__ = None
+    main.__dict__.pop("__file__", None)
+    try:
+        yield
+    finally:
+        main.__dict__.pop("__spec__", None)
+        main.__dict__.update(saved)
 
 
 def _share_cores(workers: int) -> None:
@@ -91,7 +116,8 @@ def render_in_workers(
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
                              initargs=(list(meshes), side, workers)) as pool:
         # map keeps the task order; chunks of one object are contiguous, so appending restores it.
-        results = pool.map(_run, tasks)
+        with _spawn_without_main():  # the workers start at the first submission
+            results = pool.map(_run, tasks)
         # One bar over every view of every object (chunks arrive in order, each one object's).
         total = sum(len(t[1]) for t in tasks)
         with tqdm(total=total, desc=f"render {desc} ({workers} workers)", unit="view", leave=False) as bar:
@@ -126,6 +152,7 @@ def scenes_in_workers(
         raise ValueError(f"scenes_in_workers needs >= 2 workers, got {workers}")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_scenes,
                              initargs=(list(bank), list(textures), shadows, side, workers)) as pool:
-        results = pool.map(_run_scene, [(render, t) for t in tasks])
+        with _spawn_without_main():
+            results = pool.map(_run_scene, [(render, t) for t in tasks])
         return list(tqdm(results, total=len(tasks), desc=f"render scenes ({workers} workers)", unit="object",
                          leave=False))
