@@ -77,6 +77,7 @@ if __name__ == "__main__":
     assert sys.modules["__main__"].__spec__ is spec and spec.name == "entry"
 ''')
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
-    done = subprocess.run([sys.executable, "-m", "entry"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "entry"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+                          check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     assert len(marks.read_text().split()) == 1  # the parent alone; each worker would add its own line
