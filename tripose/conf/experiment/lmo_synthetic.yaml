@@ -32,7 +32,8 @@ patch:
 trainer:
   # 75 epochs (the schedule's length; early stopping ends it after 64): from a fresh clone on a
   # 2-core AVX2-only CPU (fp32, 40-44 s an epoch), 11 min of rendering and 47 min of fit, 58.5 min
-  # in all; acc_20 0.500 on the real crops. 150 epochs gave 0.588 in twice the fit (docs/real-photos.md).
+  # in all (session 28: 37 min of fit, the same figures); acc_20 0.500 on the real crops. 150 epochs
+  # gave 0.588 in twice the fit (docs/real-photos.md).
   max_epochs: 75
 # Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans 75): the
 # 75-epoch run's best epoch was 49, so it stops after 64 and tests the same checkpoint; the
