@@ -98,8 +98,9 @@ def render_in_workers(
         meshes: the objects.
         rotations, distances: per object, (N_o, 3, 3) rotations and (N_o,) distances.
         side: renderer side in pixels.
-        render_views: ``(renderer, Rs, ds, lights=...) -> arrays``, a module-level function (it
-            is pickled), run in the workers with the object's mesh set.
+        render_views: ``(renderer, Rs, ds, lights=...) -> arrays``, a function of an importable
+            module (it is pickled by name, and the workers do not import the parent's
+            ``__main__``), run in the workers with the object's mesh set.
         workers: processes (>= 2; one process needs no pool).
         lights: per object, optional (N_o, 7) sampled lights, chunked like the views.
 
@@ -147,7 +148,8 @@ def scenes_in_workers(
 ) -> list[dict[str, np.ndarray]]:
     """``render(scene_renderer, *task)`` for every task, in ``workers`` spawned processes that each
     open one :class:`tripose.render.scene.SceneRenderer` of the bank and textures; results in task
-    order (one task per object: each draws its layouts from its own generator)."""
+    order (one task per object: each draws its layouts from its own generator). ``render``, like
+    :func:`render_in_workers`' function, must come from an importable module, not ``__main__``."""
     if workers < 2:
         raise ValueError(f"scenes_in_workers needs >= 2 workers, got {workers}")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_scenes,
