@@ -119,7 +119,7 @@ class Occlusion:
         colour = F.grid_sample(torch.index_select(shapes_rgb, 0, src).float() / 255, grid, mode="bilinear", align_corners=False)
         if clutter_rgb is not None and len(clutter_rgb):
             use = paint_clutter[pick]
-            colour[use] = clutter_rgb[clutter_idx[pick][use]].float() / 255
+            colour[use] = torch.index_select(clutter_rgb, 0, clutter_idx[pick][use]).float() / 255
         occ_depth = F.grid_sample(torch.index_select(shapes_depth, 0, src).float(), grid, mode="nearest", align_corners=False)
         rgb = rgb.index_copy(0, rows, torch.where(occ, colour, torch.index_select(rgb, 0, rows)))
         # In front of the anchor's object.

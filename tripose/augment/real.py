@@ -39,6 +39,8 @@ class RealBackgrounds(BackgroundNoise):
         self.rgb, self.depth, self.names = images.rgb, images.depth, images.names
         # Valid-depth pixels per image, to centre crops on real surfaces.
         self._valid = [np.flatnonzero(z > 0) for z in self.depth]
+        self._counts = np.array([len(v) for v in self._valid])
+        self._widths = np.array([z.shape[1] for z in self.depth])
 
     @classmethod
     def from_folder(
@@ -59,10 +61,10 @@ class RealBackgrounds(BackgroundNoise):
         # The per-crop work in NumPy, not torch scalars (a few ms a batch of Python overhead);
         # the pick times the count is rounded to float32, as the tensor product was.
         k = img.numpy()
-        counts = np.array([len(self._valid[i]) for i in k])
+        counts = self._counts[k]
         at = np.minimum((pick.numpy() * counts.astype(np.float32)).astype(np.int64), counts - 1)
         flat = np.array([self._valid[i][j] for i, j in zip(k, at)], np.int64)
-        width = np.array([self.depth[i].shape[1] for i in k])
+        width = self._widths[k]
         centre = torch.from_numpy(np.stack([flat % width, flat // width], 1).astype(np.float32))
         surface = torch.from_numpy(np.array([self.depth[i].flat[j] for i, j in zip(k, flat)], np.float32))
         gap = torch.rand(batch, generator=g) * self.max_gap

@@ -154,8 +154,8 @@ class TripletBatches(IterableDataset):
         self.fmt(rgb_a, depth_a, out=x[:n])
         raw = {"rgb_anchor": rgb_a, "depth_anchor": depth_a}
         self.copy_templates(x, p, k)
-        for role, idx in (("puller", p), ("pusher", k)):
-            if return_raw:
+        if return_raw:
+            for role, idx in (("puller", p), ("pusher", k)):
                 raw.update({f"rgb_{role}": db.rgb[idx].float() / 255, f"depth_{role}": db.depth[idx].float()})
         batch = {
             "x": x,
@@ -163,7 +163,6 @@ class TripletBatches(IterableDataset):
             "q_anchor": q_a, "q_pusher": db.q[k],
         }
         return (batch, raw) if return_raw else batch
-
 
     def copy_templates(self, x: torch.Tensor, p: torch.Tensor, k: torch.Tensor) -> None:
         """Writes the pullers' and pushers' input planes, templates ``p`` and ``k`` (B,), into
