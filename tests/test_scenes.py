@@ -191,3 +191,44 @@ def test_the_sampler_draws_three_pools():
     assert abs(real[a].float().mean() - 0.5 * 60 / 540) < 0.02  # uniform over the 540 others
     with pytest.raises(ValueError, match=r"scenes.p must be in \[0, 1 - data.p_real\]"):
         TripletSampler(obj, q, db_obj, db_q, real=real, p_real=0.6, scene=scene, p_scene=0.5)
+
+
+def test_scene_renderer_uploads_each_mesh_once_and_renders_as_fresh(monkeypatch):
+    """Layouts that drop and bring back neighbours and grounds upload every mesh and texture to
+    GL once (pyrender would free and re-upload them), and a layout rendered after others gives
+    the pixels of a fresh renderer's first render."""
+    from dataclasses import replace
+
+    import pyrender
+
+    from tripose.data.scene_set import procedural_texture
+    from tripose.render.scene import SceneRenderer
+
+    uploads: list[int] = []
+    add = pyrender.primitive.Primitive._add_to_context
+    monkeypatch.setattr(pyrender.primitive.Primitive, "_add_to_context", lambda p: (uploads.append(id(p)), add(p))[1])
+    meshes = _bank(3)
+    rng = np.random.default_rng(0)
+    textures = [procedural_texture(rng, 64) for _ in range(2)]
+    spec = SceneSpec(per_object=1, neighbours=(2, 2), distractors=(0, 0), procedural_textures=2, seed=3)
+    fps = [footprint(m.vertices) for m in meshes]
+    R = look_at_rotation(np.array([0.3, -0.5, 0.8]))
+    t = np.array([0.0, 0.0, 0.8])
+    K = np.array([[300.0, 0, 32], [0, 300.0, 32], [0, 0, 1]])
+    crowd = draw_layout(0, R, fps, 3, 2, spec, rng)
+    alone = replace(crowd.without_neighbours(), ground=1 - crowd.ground)
+
+    def shot(r, layout):
+        r.set_layout(0, layout)
+        view, vis = r.render(K, R, t, R)
+        return view.rgb.copy(), view.depth.copy(), vis, r.anchor_pixels(K, R, t)
+
+    first = SceneRenderer(64, meshes, textures)
+    want = shot(first, crowd)
+    r = SceneRenderer(64, meshes, textures)
+    uploads.clear()
+    shots = [shot(r, layout) for layout in (alone, crowd, alone, crowd)]
+    assert len(uploads) == len(set(uploads)) == 3 + 2  # the bank and both grounds, once each
+    assert len(crowd.items) == 2 and not np.array_equal(shots[0][0], shots[1][0])
+    for got in (shots[1], shots[3]):
+        assert all(np.array_equal(a, b) for a, b in zip(got, want))

@@ -33,6 +33,23 @@ def ground_plane(texture: np.ndarray) -> trimesh.Trimesh:
     return m
 
 
+class _ResidentScene(pyrender.Scene):
+    """A scene whose ``resident`` meshes stay uploaded while no node shows them.
+
+    pyrender frees the GL buffers and textures of every mesh that leaves the scene at the next
+    render (``Renderer._update_context`` diffs ``Scene.meshes``, its only reader) and uploads
+    them again when a later layout brings them back: a 27k-face scan's vertex buffer for most
+    layouts. Reporting the bank as always present keeps each mesh uploaded once; what is drawn,
+    and the bounds the shadow map is fitted to, still come from the nodes alone.
+    """
+
+    resident: frozenset = frozenset()
+
+    @property
+    def meshes(self) -> set:
+        return set(self.resident) | {n.mesh for n in self.mesh_nodes}
+
+
 class SceneRenderer:
     """Renders layouts (:class:`tripose.data.scene_layout.Layout`) of a bank of meshes.
 
@@ -46,9 +63,10 @@ class SceneRenderer:
     def __init__(self, side: int, meshes: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool = True) -> None:
         self.side = int(side)
         self._r = _offscreen(self.side, self.side)
-        self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[AMBIENT] * 3)
+        self._scene = _ResidentScene(bg_color=[0, 0, 0, 0], ambient_light=[AMBIENT] * 3)
         self._meshes = [pyrender.Mesh.from_trimesh(m, smooth=False) for m in meshes]
         self._grounds = [pyrender.Mesh.from_trimesh(ground_plane(t), smooth=False) for t in textures]
+        self._scene.resident = frozenset(self._meshes + self._grounds)
         self.vertices = [np.asarray(m.vertices, np.float64) for m in meshes]
         self._cam = pyrender.IntrinsicsCamera(fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=0.01, zfar=20.0)
         self._cam_node = self._scene.add(self._cam)
