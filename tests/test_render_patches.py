@@ -36,6 +36,40 @@ def test_rendered_cube_depth_and_mask(renderer):
     assert v.rgb[32, 32].sum() > 0
 
 
+def test_meshes_switched_back_are_not_uploaded_again(renderer, monkeypatch):
+    """Objects alternating (a real frame's instances) are converted and uploaded once each while
+    MAX_RESIDENT of them fit, render the pixels they did the first time, and their depth-only
+    silhouette is the colour render's mask; the least recent one beyond the cap is let go."""
+    import pyrender
+
+    import tripose.render.renderer as rr
+    from tripose.data.toy import toy_mesh
+
+    converted: list[int] = []
+    convert = pyrender.Mesh.from_trimesh
+    monkeypatch.setattr(pyrender.Mesh, "from_trimesh", staticmethod(lambda m, **kw: (converted.append(id(m)), convert(m, **kw))[1]))
+    uploads: list[int] = []
+    add = pyrender.primitive.Primitive._add_to_context
+    monkeypatch.setattr(pyrender.primitive.Primitive, "_add_to_context", lambda p: (uploads.append(id(p)), add(p))[1])
+    meshes = [toy_mesh(i, seed=1) for i in range(3)]
+    K = np.array([[120.0, 0, 31.5], [0, 120.0, 31.5], [0, 0, 1]])
+    R, t = look_at_rotation(np.array([0.4, -0.3, 0.9])), np.array([0.0, 0.0, 0.5])
+    first = {}
+    for o in [0, 1, 2, 0, 2, 1, 0]:
+        renderer.set_mesh(meshes[o])
+        v = renderer.render(K, R, t)
+        if o in first:
+            assert np.array_equal(v.rgb, first[o].rgb) and np.array_equal(v.depth, first[o].depth)
+        first.setdefault(o, v)
+        assert np.array_equal(renderer.silhouette(K, R, t), v.mask) and v.mask.sum() > 50
+    assert sorted(converted) == sorted(id(m) for m in meshes) and len(uploads) == len(set(uploads)) == 3
+    monkeypatch.setattr(rr, "MAX_RESIDENT", 2)
+    renderer.set_mesh(meshes[1])  # 0 and 1 stay; 2, the least recent, goes
+    renderer.set_mesh(meshes[2])
+    assert np.array_equal(renderer.render(K, R, t).rgb, first[2].rgb)
+    assert converted.count(id(meshes[2])) == 2 and converted.count(id(meshes[1])) == 1 and len(uploads) == 4
+
+
 def test_render_off_centre_projection(renderer):
     # A cube translated to the side lands where the OpenCV projection says.
     f = 150.0

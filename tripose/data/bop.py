@@ -419,7 +419,7 @@ class BopObjects:
                     centre = R @ self.centre(self.obj_ids[o]) + t  # where the box-centred mesh's origin is
                     where = f"{self.scene_dir(s) / 'scene_gt.json'} frame {f}, object {self.obj_ids[o]}"
                     renderer.set_mesh(meshes[o])
-                    silhouette = renderer.render(K, R, centre).mask
+                    silhouette = renderer.silhouette(K, R, centre)
                     crops.add(view, R, centre, o, s, f, vis, depth is not None, where, box, inst=k, silhouette=silhouette)
         finally:
             if renderer is not None:

@@ -85,6 +85,27 @@ def light_pose(towards: np.ndarray) -> np.ndarray:
     return pose
 
 
+class ResidentScene(pyrender.Scene):
+    """A scene whose ``resident`` meshes stay uploaded while no node shows them.
+
+    pyrender frees the GL buffers and textures of every mesh that leaves the scene at the next
+    render (``Renderer._update_context`` diffs ``Scene.meshes``, its only reader) and uploads
+    them again when the mesh comes back: a 27k-face scan's vertex buffer each time. Reporting
+    the resident meshes as present keeps each uploaded once; what is drawn, and the bounds a
+    shadow map is fitted to, still come from the nodes alone.
+    """
+
+    resident: frozenset = frozenset()
+
+    @property
+    def meshes(self) -> set:
+        return set(self.resident) | {n.mesh for n in self.mesh_nodes}
+
+
+#: Meshes a :class:`Renderer` keeps converted and uploaded (the most recently set): a dataset's
+#: objects alternate within a frame's instances, and a few dozen scans fit in memory.
+MAX_RESIDENT = 16
+
 _OFFSCREEN: pyrender.OffscreenRenderer | None = None
 
 
@@ -131,7 +152,7 @@ class Renderer:
     def __init__(self, width: int, height: int, ambient: float = AMBIENT, light: float = LIGHT) -> None:
         self.width, self.height = int(width), int(height)
         self._r: pyrender.OffscreenRenderer | None = _offscreen(self.width, self.height)
-        self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[ambient] * 3)
+        self._scene = ResidentScene(bg_color=[0, 0, 0, 0], ambient_light=[ambient] * 3)
         # One camera node, re-aimed per view: adding and removing nodes costs more than drawing.
         self._cam = pyrender.IntrinsicsCamera(fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=0.01, zfar=20.0)
         self._cam_node = self._scene.add(self._cam)
@@ -140,7 +161,10 @@ class Renderer:
         self._default_light, self._default_ambient = float(light), np.full(3, float(ambient))
         self._materials: list[tuple[float, float]] = []
         self._mesh_node = None
-        self._mesh_key: int | None = None
+        self._mesh_key: tuple[int, bool] | None = None
+        # (id(mesh), smooth) -> (the trimesh, kept so its id stays its own; the pyrender mesh; its
+        # own material factors), most recently set last.
+        self._converted: dict[tuple[int, bool], tuple[trimesh.Trimesh, pyrender.Mesh, list[tuple[float, float]]]] = {}
         self.mesh_vertices = np.zeros((0, 3))
 
     def close(self) -> None:
@@ -154,16 +178,30 @@ class Renderer:
         self.close()
 
     def set_mesh(self, mesh: trimesh.Trimesh, smooth: bool = False) -> None:
-        """Puts ``mesh`` (metres, object frame) in the scene, replacing the previous one."""
-        if self._mesh_key == id(mesh):
+        """Puts ``mesh`` (metres, object frame) in the scene, replacing the previous one.
+
+        The last MAX_RESIDENT meshes stay converted and uploaded, so switching back to one (the
+        objects of a real frame, instance after instance) costs no conversion and no upload.
+        """
+        key = (id(mesh), bool(smooth))
+        if self._mesh_key == key:
             return
         if self._mesh_node is not None:
             self._scene.remove_node(self._mesh_node)
-        self._mesh_node = self._scene.add(pyrender.Mesh.from_trimesh(mesh, smooth=smooth))
-        self._mesh_key = id(mesh)
-        # The mesh's own material factors, restored whenever the fixed light renders.
-        self._materials = [(p.material.metallicFactor, p.material.roughnessFactor) if p.material is not None else (0, 0)
-                           for p in self._mesh_node.mesh.primitives]
+        if key in self._converted:
+            entry = self._converted.pop(key)
+        else:
+            pm = pyrender.Mesh.from_trimesh(mesh, smooth=smooth)
+            # The mesh's own material factors, restored whenever the fixed light renders.
+            entry = (mesh, pm, [(p.material.metallicFactor, p.material.roughnessFactor) if p.material is not None
+                                else (0, 0) for p in pm.primitives])
+        self._converted[key] = entry
+        while len(self._converted) > MAX_RESIDENT:
+            del self._converted[next(iter(self._converted))]
+        self._scene.resident = frozenset(e[1] for e in self._converted.values())
+        self._mesh_node = self._scene.add(entry[1])
+        self._mesh_key = key
+        self._materials = entry[2]
         # Box crops frame the silhouette, whose box is the box of the projected vertices.
         self.mesh_vertices = np.asarray(mesh.vertices, np.float64)
 
@@ -208,6 +246,17 @@ class Renderer:
         rgb = np.ascontiguousarray(rgb[..., :3])
         rgb[~mask] = 0
         return View(rgb=rgb, depth=depth, mask=mask, K=np.asarray(K, np.float64), R=np.asarray(R, np.float64), t=np.asarray(t, np.float64))
+
+    def silhouette(self, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the current mesh's pixels at pose (R, t), from a depth-only pass (no
+        shading, no colour read-back); the ``mask`` :meth:`render` gives."""
+        if self._mesh_node is None:
+            raise RuntimeError("Renderer.silhouette called before set_mesh")
+        if self._r is None:
+            raise RuntimeError("Renderer.silhouette called after close")
+        self._scene.set_pose(self._cam_node, aim_camera(self._cam, K, R, t))
+        self._r.viewport_width, self._r.viewport_height = self.width, self.height
+        return np.asarray(self._r.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)) > 0
 
     def render_many(
         self,

@@ -13,7 +13,7 @@ from PIL import Image
 
 from tripose.data.scene_layout import Layout
 from tripose.data.view import View
-from tripose.render.renderer import _offscreen, aim_camera, light_pose, pyrender
+from tripose.render.renderer import ResidentScene, _offscreen, aim_camera, light_pose, pyrender
 from tripose.render.settings import AMBIENT
 
 #: Side of the square ground plane in metres: the upper-hemisphere views see its edge only near
@@ -33,23 +33,6 @@ def ground_plane(texture: np.ndarray) -> trimesh.Trimesh:
     return m
 
 
-class _ResidentScene(pyrender.Scene):
-    """A scene whose ``resident`` meshes stay uploaded while no node shows them.
-
-    pyrender frees the GL buffers and textures of every mesh that leaves the scene at the next
-    render (``Renderer._update_context`` diffs ``Scene.meshes``, its only reader) and uploads
-    them again when a later layout brings them back: a 27k-face scan's vertex buffer for most
-    layouts. Reporting the bank as always present keeps each mesh uploaded once; what is drawn,
-    and the bounds the shadow map is fitted to, still come from the nodes alone.
-    """
-
-    resident: frozenset = frozenset()
-
-    @property
-    def meshes(self) -> set:
-        return set(self.resident) | {n.mesh for n in self.mesh_nodes}
-
-
 class SceneRenderer:
     """Renders layouts (:class:`tripose.data.scene_layout.Layout`) of a bank of meshes.
 
@@ -63,7 +46,7 @@ class SceneRenderer:
     def __init__(self, side: int, meshes: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool = True) -> None:
         self.side = int(side)
         self._r = _offscreen(self.side, self.side)
-        self._scene = _ResidentScene(bg_color=[0, 0, 0, 0], ambient_light=[AMBIENT] * 3)
+        self._scene = ResidentScene(bg_color=[0, 0, 0, 0], ambient_light=[AMBIENT] * 3)
         self._meshes = [pyrender.Mesh.from_trimesh(m, smooth=False) for m in meshes]
         self._grounds = [pyrender.Mesh.from_trimesh(ground_plane(t), smooth=False) for t in textures]
         self._scene.resident = frozenset(self._meshes + self._grounds)
