@@ -112,8 +112,12 @@ def main() -> None:
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
         run_dir = Path(tmp) / "run"
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "tripose.train", f"+experiment={args.experiment}", f"data.root={Path(args.root).resolve()}",
-                        f"paths.cache_dir={Path(tmp) / 'cache'}", f"hydra.run.dir={run_dir}"], cwd=clone, check=True)
+        # The clone's ../shared/data is not the checkout's: the scene grounds and backgrounds
+        # are read beside the dataset root.
+        root = Path(args.root).resolve()
+        subprocess.run([sys.executable, "-m", "tripose.train", f"+experiment={args.experiment}", f"data.root={root}",
+                        f"paths.data_dir={root.parent}", f"paths.cache_dir={Path(tmp) / 'cache'}",
+                        f"hydra.run.dir={run_dir}"], cwd=clone, check=True)
         print(report(record(run_dir, time.perf_counter() - t0, commit, experiment=args.experiment)))
 
 
