@@ -30,14 +30,15 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  # 75 epochs (the schedule's length; early stopping ends it after 64): from a fresh clone on a
-  # 2-core AVX2-only CPU (fp32, 40-44 s an epoch), 11 min of rendering and 47 min of fit, 58.5 min
-  # in all (session 28: 37 min of fit, the same figures); acc_20 0.500 on the real crops. 150 epochs
-  # gave 0.588 in twice the fit (docs/real-photos.md).
-  max_epochs: 75
-# Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans 75): the
-# 75-epoch run's best epoch was 49, so it stops after 64 and tests the same checkpoint; the
-# 150-epoch run's (88) would have stopped after 103. A patience of 10 ended that one at 62.
+  # 40 epochs, the cosine schedule over them (session 29): from a fresh clone on a 2-core AVX2-only
+  # CPU (fp32, 26.5 s an epoch that day), 10.7 min of rendering and 17.6 min of fit, 28.6 min in
+  # all, against 58.5 min for the 75-epoch schedule (best epoch 49, stopped after 64). On the
+  # 515 real crops: acc_20 0.500 -> 0.537 and acc_20_all 0.427 -> 0.450, classification 0.854 ->
+  # 0.839 (docs/real-photos.md). 150 epochs gave 0.878 / 0.588 / 0.517 in four times the fit.
+  max_epochs: 40
+# Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans
+# max_epochs): a guard for longer schedules (`trainer.max_epochs=75` stopped after 64, testing its
+# epoch-49 checkpoint); the 40-epoch run's best was epoch 35 and it ran all 40.
 early_stop_patience: 15
 retrieval:
   k: 10
