@@ -31,8 +31,9 @@ patch:
   channels: [rgb]
 trainer:
   # 40 epochs, the cosine schedule over them (session 29): from a fresh clone on a 2-core AVX2-only
-  # CPU (fp32, 26.5 s an epoch that day), 10.7 min of rendering and 17.6 min of fit, 28.6 min in
-  # all, against 58.5 min for the 75-epoch schedule (best epoch 49, stopped after 64). On the
+  # CPU (fp32, 25.4 s an epoch that day), 6.4 min of preparation and 17.0 min of fit, 23.6 min in
+  # all (about 31 min at session 28's 34 s an epoch), against 58.5 min for the 75-epoch schedule
+  # (best epoch 49, stopped after 64; 43 s an epoch). On the
   # 515 real crops: acc_20 0.500 -> 0.537 and acc_20_all 0.427 -> 0.450, classification 0.854 ->
   # 0.839 (docs/real-photos.md). 150 epochs gave 0.878 / 0.588 / 0.517 in four times the fit.
   max_epochs: 40
