@@ -221,6 +221,19 @@ class Renderer:
             if prim.material is not None:  # pyrender reads the factors at every draw
                 prim.material.metallicFactor, prim.material.roughnessFactor = metallic, roughness
 
+    def _aim(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, caller: str) -> np.ndarray:
+        """Points the camera at pose (R, t) with intrinsics K on the shared context, after checking
+        that a mesh is set and the renderer is open; returns the camera node's pose (4, 4)."""
+        if self._mesh_node is None:
+            raise RuntimeError(f"Renderer.{caller} called before set_mesh")
+        if self._r is None:
+            raise RuntimeError(f"Renderer.{caller} called after close")
+        pose = aim_camera(self._cam, K, R, t)
+        self._scene.set_pose(self._cam_node, pose)
+        # Another Renderer may have resized the shared context since.
+        self._r.viewport_width, self._r.viewport_height = self.width, self.height
+        return pose
+
     def render(self, K: np.ndarray, R: np.ndarray, t: np.ndarray, light: np.ndarray | None = None) -> View:
         """Renders the current mesh at object-to-camera pose (R, t) with intrinsics K.
 
@@ -231,15 +244,8 @@ class Renderer:
         Returns:
             A :class:`View` with (H, W) images at this renderer's size, black background.
         """
-        if self._mesh_node is None:
-            raise RuntimeError("Renderer.render called before set_mesh")
-        pose = aim_camera(self._cam, K, R, t)
-        self._scene.set_pose(self._cam_node, pose)
+        pose = self._aim(K, R, t, "render")
         self._set_light(pose, np.asarray(R, np.float64), light)
-        if self._r is None:
-            raise RuntimeError("Renderer.render called after close")
-        # Another Renderer may have resized the shared context since.
-        self._r.viewport_width, self._r.viewport_height = self.width, self.height
         rgb, depth = self._r.render(self._scene, flags=pyrender.RenderFlags.RGBA)
         depth = np.asarray(depth, np.float32)
         mask = depth > 0
@@ -250,12 +256,7 @@ class Renderer:
     def silhouette(self, K: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(H, W) bool: the current mesh's pixels at pose (R, t), from a depth-only pass (no
         shading, no colour read-back); the ``mask`` :meth:`render` gives."""
-        if self._mesh_node is None:
-            raise RuntimeError("Renderer.silhouette called before set_mesh")
-        if self._r is None:
-            raise RuntimeError("Renderer.silhouette called after close")
-        self._scene.set_pose(self._cam_node, aim_camera(self._cam, K, R, t))
-        self._r.viewport_width, self._r.viewport_height = self.width, self.height
+        self._aim(K, R, t, "silhouette")
         return np.asarray(self._r.render(self._scene, flags=pyrender.RenderFlags.DEPTH_ONLY)) > 0
 
     def render_many(
