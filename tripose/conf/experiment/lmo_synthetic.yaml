@@ -33,10 +33,10 @@ trainer:
   # 40 epochs, the cosine schedule over them (session 29): from a fresh clone on a 2-core AVX2-only
   # CPU (fp32, 25.4 s an epoch that day), 6.4 min of preparation and 17.0 min of fit, 23.6 min in
   # all (about 31 min at session 28's 34 s an epoch), against 58.5 min for the 75-epoch schedule
-  # (best epoch 49, stopped after 64; 43 s an epoch). On the
-  # 515 real crops: acc_20 0.500 -> 0.537 and acc_20_all 0.427 -> 0.450, classification 0.854 ->
-  # 0.839; with seed=1, 0.872 / 0.566 / 0.493 (docs/real-photos.md). 150 epochs gave 0.878 /
-  # 0.588 / 0.517 in four times the fit.
+  # (best epoch 49, stopped after 64; 43 s an epoch). On the 515 real crops: acc_20 0.500 ->
+  # 0.537 and acc_20_all 0.427 -> 0.450, classification 0.854 -> 0.839; with seed=1, 0.872 /
+  # 0.566 / 0.493 (docs/real-photos.md). 150 epochs gave 0.878 / 0.588 / 0.517 in four times the
+  # fit.
   max_epochs: 40
 # Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans
 # max_epochs): a guard for longer schedules (`trainer.max_epochs=75` stopped after 64, testing its
