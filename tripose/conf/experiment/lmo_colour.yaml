@@ -2,12 +2,18 @@
 # Colour-only LM-O with the paper's protocol: per object, the half of the real crops nearest in
 # pose to a template join S_train; the other half is the test set. Crops are cut from the GT
 # boxes (bbox_visib, standing in for a detector), as a colour-only user gets them.
-# Two networks (seeds 0 and 1, 80 epochs each, one after the other on the same sets) matched as
-# one ensemble with k=10 refine vote: within the hour on 2 cores, and 0.10 more acc_20 on the
-# real test crops than one 150-epoch network matched 1-NN (the preset until session 22). The test
-# queries are also matched rolled by +-7.5 deg (half the templates' in-plane step), and only
-# against templates whose silhouette box has the detection box's shape (aspect_tol: the real
-# training crops' 99th percentile of |log(w/h)| against their GT-nearest template).
+# One network of 40 epochs (cosine over them), its nearest 50 templates re-ranked by their colour
+# gradients against the crop's (retrieval.verify=edges, LINE-2D's similarity, each template also
+# rolled by +-5 and +-10 deg), only among templates whose silhouette box has the detection box's
+# shape (aspect_tol: the real training crops' 99th percentile of |log(w/h)| against their
+# GT-nearest template). Since session 30; until then two networks of 80 epochs matched as one
+# ensemble with `k=10 refine vote` and in-plane variants. From a fresh clone on a 2-core AVX2-only
+# CPU: 21.8 min against 40.3 min (on a 2-core AMX Xeon) for the pair; on the real test crops
+# classification 0.973 (the same), acc_20 0.603 -> 0.659, acc_20_all 0.587 -> 0.641, but acc_40
+# 0.837 -> 0.798 and the mean error 31.4 -> 39.8 deg: the edges pick the near pose more often,
+# and the pair's far misses were fewer. The pair is still one command: `members=2
+# trainer.max_epochs=80 retrieval.verify=null retrieval.refine=true retrieval.vote=true
+# 'retrieval.inplane_tta=[-7.5,7.5]'`.
 # `python -m tripose.train +experiment=lmo_colour data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -18,7 +24,6 @@ task_name: lmo_colour
 # Two render processes: the LM-O scans (27k faces) keep one process's GL busy, and on 2 cores
 # the 4,984 templates took 62 s in two against 104 s in one (small sets stay in-process).
 render_workers: 2
-members: 2
 data:
   root: ${paths.data_dir}/lmo
   crop: box
@@ -29,10 +34,10 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  max_epochs: 80
+  max_epochs: 40
 retrieval:
   k: 10
-  refine: true
-  vote: true
-  inplane_tta: [-7.5, 7.5]
   aspect_tol: 0.26
+  verify: edges
+  verify_k: 50
+  verify_rolls: [-10, -5, 5, 10]

@@ -10,6 +10,8 @@ defaults:
   - lmo_colour
   - _self_
 task_name: lmo_colour_long
+# Spelled out: lmo_colour itself trains one network matched by the verification since session 30.
+members: 2
 data:
   p_real: 0.3        # as measured (lmo_colour moved to 0.5 in session 23)
 trainer:
@@ -18,3 +20,5 @@ retrieval:
   k: 1
   refine: false
   vote: false
+  inplane_tta: [-7.5, 7.5]
+  verify: null
