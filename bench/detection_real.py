@@ -6,14 +6,13 @@ query over the same templates). The set-up is the LM-O colour preset's: ``model=
 box crops, 8 objects x 623 templates = 4,984, bf16 autocast as the CPU trainer runs; the network
 is untrained and the templates are random patches (the time does not depend on the weights or on
 what the templates show). Two figures: each detection alone (one ``predict`` call per box) and a
-frame's detections in one call, per detection; both again as ``+experiment=lmo_colour`` matches:
-two networks side by side (an ensemble of two seeds, ``members=2``), ``k=10 refine vote``, the
-in-plane variants (each crop also rolled by +-7.5 deg: three network passes) and the box-shape
-gate (``retrieval.aspect_tol=0.26``, which searches 256 neighbours to keep 10); and as
-``+experiment=lmo_synthetic`` matches: one network, the gate at 0.32, and the gradient
-verification of the nearest 50 templates at five rolls and nine offsets (``retrieval.verify=edges``),
-its start-up timed twice: cutting the templates' features, then reading them from the cache. The network
-runs in the machine's training precision (bf16 autocast where the CPU has bf16 units, else fp32).
+frame's detections in one call, per detection. The target row matches plainly (one network,
+1-NN); the further rows match as each LM-O preset does, read from its config (``members`` and
+the ``retrieval`` group, :data:`PRESETS`), so they follow the presets: the gradient verification
+(``retrieval.verify=edges``, its start-up timed twice: cutting the templates' features, then
+reading them from the cache), the box-shape gate, and for ``lmo_colour_long`` two networks side by
+side and the in-plane variants (three network passes per crop). The network runs in the
+machine's training precision (bf16 autocast where the CPU has bf16 units, else fp32).
 
 ``python -m bench.detection_real``
 """
@@ -26,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 
 from bench.fake import fake_set
+from tripose.conf import CONF_DIR
 from tripose.data.bop import BopObjects
 from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet
@@ -38,6 +39,34 @@ from tripose.run.runtime import keep_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_MS = 6.5
+#: The presets whose matching gets its own rows, as their configs set it.
+PRESETS = ("lmo_colour", "lmo_synthetic", "lmo_colour_long")
+#: The ``retrieval`` keys the Predictor takes.
+MATCHING = ("k", "refine", "vote", "aspect_tol", "inplane_tta", "verify", "verify_k", "verify_rolls", "verify_shift")
+
+
+def preset_matching(name: str) -> tuple[int, dict]:
+    """(networks, Predictor keyword arguments) of ``+experiment=<name>``'s matching."""
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        cfg = compose("train", overrides=[f"+experiment={name}", "data.root=/nonexistent"])
+    r = cfg.retrieval
+    how = {key: tuple(r[key]) if key in ("inplane_tta", "verify_rolls") else r[key] for key in MATCHING if key in r}
+    return int(cfg.get("members", 1)), how
+
+
+def describe(members: int, how: dict) -> str:
+    """The matching in words: ``one network, k=10, gate 0.26, verification of 50 templates x 5 rolls``."""
+    parts = ["one network" if members == 1 else f"{members} networks", f"k={how.get('k', 1)}"]
+    parts += [key for key in ("refine", "vote") if how.get(key)]
+    if how.get("inplane_tta"):
+        parts.append(f"{len(how['inplane_tta'])} in-plane variants")
+    if how.get("aspect_tol") is not None:
+        parts.append(f"gate {how['aspect_tol']:g}")
+    if how.get("verify"):
+        offsets = (2 * int(how.get("verify_shift", 1)) + 1) ** 2
+        parts.append(f"gradient verification of {how.get('verify_k', 50)} templates x "
+                     f"{len(how.get('verify_rolls', ())) + 1} rolls x {offsets} offsets")
+    return ", ".join(parts)
 
 
 def lmo_root() -> Path | None:
@@ -65,21 +94,22 @@ def main(max_frames: int = 100) -> dict:
     fmt = InputFormat(("rgb",), "fixed", 0.25)
     images = {key: src.read_frame(*key) for key in frames}  # I/O is not the Predictor's time
     out = {"frames": len(frames), "templates": len(db)}
-    # One network matched 1-NN (k=5 answers), and the preset: two seeds' networks side by side
-    # (members=2), k=10 refine vote, the in-plane variants, the box-shape gate.
-    plain = {"k": 5}
-    preset = {"k": 10, "refine": True, "vote": True, "aspect_tol": 0.26, "inplane_tta": (-7.5, 7.5)}
-    synthetic = {"k": 10, "aspect_tol": 0.32, "verify": "edges", "verify_k": 50, "verify_rolls": (-10, -5, 5, 10)}
+    # One network matched 1-NN (k=5 answers), then each preset's own matching.
+    presets = {name: preset_matching(name) for name in PRESETS}
+    runs = [("", 1, {"k": 5})] + [(f"{name}_", *m) for name, m in presets.items()]
     bf16 = cpu_precision().startswith("bf16")
     out["precision"] = "bf16" if bf16 else "fp32"
+    out["matching"] = {name: describe(*m) for name, m in presets.items()}
     cache = tempfile.TemporaryDirectory()  # the verification's template features, cut once
-    for tag, members, how in (("", 1, plain), ("ensemble2_", 2, preset), ("verify_", 1, synthetic)):
+    for tag, members, how in runs:
         nets = [ConvNet(in_channels=3, descriptor_dim=32, patch_size=size, widths=(32, 64, 128)) for _ in range(members)]
         net = nets[0] if members == 1 else DescriptorEnsemble(nets)
+        first_features = how.get("verify") is not None and "verify_load_s" not in out
         t0 = time.perf_counter()
         p = Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", cache_dir=cache.name, **how)
         out[f"{tag}load_s"] = time.perf_counter() - t0
-        if tag == "verify_":  # a second start reads them from the cache
+        if first_features:  # the templates' features cut once, then read back by a second start
+            out["verify_load_s"] = out[f"{tag}load_s"]
             t0 = time.perf_counter()
             Predictor(net, fmt, db, src.names, size, bf16=bf16, crop="box", device="cpu", cache_dir=cache.name, **how)
             out["verify_cached_load_s"] = time.perf_counter() - t0
@@ -121,22 +151,17 @@ def report(r: dict) -> str:
         f"| <= {TARGET_MS} ms median | {verdict} |",
         f"| a frame's detections in one call, per detection | {r['frame_batched_median_ms']:.2f} | "
         f"{r['frame_batched_p90_ms']:.2f} | - | - |",
-    ] + ([
-        f"| the preset's matching (two networks, k=10 refine vote, +-7.5 deg variants, box-shape gate), one detection per call | "
-        f"{r['ensemble2_one_median_ms']:.2f} | "
-        f"{r['ensemble2_one_p90_ms']:.2f} | - | - |",
-        f"| the preset's matching, a frame's detections in one call, per detection | {r['ensemble2_frame_batched_median_ms']:.2f} | "
-        f"{r['ensemble2_frame_batched_p90_ms']:.2f} | - | - |",
-    ] if "ensemble2_one_median_ms" in r else []) + ([
-        f"| `lmo_synthetic`'s matching (one network, gate 0.32, gradient verification of 50 templates x 5 rolls x 9 offsets), one "
-        f"detection per call | {r['verify_one_median_ms']:.2f} | {r['verify_one_p90_ms']:.2f} | - | - |",
-        f"| `lmo_synthetic`'s matching, a frame's detections in one call, per detection | "
-        f"{r['verify_frame_batched_median_ms']:.2f} | {r['verify_frame_batched_p90_ms']:.2f} | - | - |",
+    ] + [row for name in PRESETS if f"{name}_one_median_ms" in r for row in (
+        f"| `{name}`'s matching ({r['matching'][name]}), one detection per call | {r[f'{name}_one_median_ms']:.2f} | "
+        f"{r[f'{name}_one_p90_ms']:.2f} | - | - |",
+        f"| `{name}`'s matching, a frame's detections in one call, per detection | "
+        f"{r[f'{name}_frame_batched_median_ms']:.2f} | {r[f'{name}_frame_batched_p90_ms']:.2f} | - | - |",
+    )] + ([
         "",
-        f"Predictor start-up with the verification (the templates' gradient features at 5 rolls): "
+        f"Predictor start-up with the verification (the templates' gradient features at every roll): "
         f"{r['verify_load_s']:.1f} s the first time, {r['verify_cached_load_s']:.1f} s from the cache "
         f"(`paths.cache_dir`), against {r['load_s']:.1f} s without.",
-    ] if "verify_one_median_ms" in r else []))
+    ] if "verify_load_s" in r else []))
 
 
 if __name__ == "__main__":

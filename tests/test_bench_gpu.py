@@ -85,3 +85,24 @@ def test_make_bench_keeps_the_figures_measured_by_hand(tmp_path, monkeypatch):
     assert "intro" in text and "| a | b |" in text
     monkeypatch.setattr(run, "NOTES", tmp_path / "none.md")
     assert run.hand_notes() == ""
+
+
+def test_detection_bench_matches_as_each_preset_is_configured():
+    from bench import detection_real
+
+    members, colour = detection_real.preset_matching("lmo_colour")
+    assert members == 1 and colour["verify"] == "edges" and not colour["refine"] and colour["inplane_tta"] == ()
+    members, pair = detection_real.preset_matching("lmo_colour_long")
+    assert members == 2 and pair["verify"] is None and pair["inplane_tta"] == (-7.5, 7.5)
+    assert detection_real.describe(1, colour) == (
+        f"one network, k=10, gate {colour['aspect_tol']:g}, gradient verification of 50 templates x 5 rolls x 9 offsets")
+    # The report gives each preset measured its two rows, named by the preset and its matching.
+    r = {"detections": 3, "frames": 1, "templates": 10, "precision": "fp32", "one_median_ms": 7.0, "one_p90_ms": 8.0,
+         "frame_batched_median_ms": 1.0, "frame_batched_p90_ms": 2.0, "matching": {"lmo_colour": "words"},
+         "lmo_colour_one_median_ms": 9.5, "lmo_colour_one_p90_ms": 9.9, "lmo_colour_frame_batched_median_ms": 4.25,
+         "lmo_colour_frame_batched_p90_ms": 5.0}
+    text = detection_real.report(r)
+    assert "| <= 6.5 ms median | NOT met |" in text
+    assert "| `lmo_colour`'s matching (words), one detection per call | 9.50 | 9.90 |" in text
+    assert "| `lmo_colour`'s matching, a frame's detections in one call, per detection | 4.25 | 5.00 |" in text
+    assert "lmo_synthetic" not in text and "start-up" not in text
