@@ -55,7 +55,8 @@ def preset_matching(name: str) -> tuple[int, dict]:
 
 
 def describe(members: int, how: dict) -> str:
-    """The matching in words: ``one network, k=10, gate 0.26, verification of 50 templates x 5 rolls``."""
+    """The matching in words, e.g. ``one network, k=10, gate 0.26, gradient verification of 50 templates x 5
+    rolls x 9 offsets``."""
     parts = ["one network" if members == 1 else f"{members} networks", f"k={how.get('k', 1)}"]
     parts += [key for key in ("refine", "vote") if how.get(key)]
     if how.get("inplane_tta"):
