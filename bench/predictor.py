@@ -1,7 +1,9 @@
 """Predictor throughput: patches/s matched batched, and the latency of one detection in an image.
 
 Issue 5's target: >= 2,000 patches/s batched. The network is untrained (speed does not depend
-on the weights); the templates are 6 objects x 623 views as in the toy default.
+on the weights); the templates are 6 objects x 623 views as in the toy default. The bf16 column
+and the detections' bf16 autocast need a CPU with bf16 units (:func:`tripose.run.config.cpu_precision`);
+elsewhere oneDNN emulates bf16, so the detections run in fp32 and the column says "not timed".
 
 ``python -m bench.predictor``
 """
@@ -16,6 +18,7 @@ from tripose.data.patches import InputFormat
 from tripose.geometry.camera import LINEMOD_K
 from tripose.models.descriptor import DescriptorNet
 from tripose.predictor import Predictor
+from tripose.run.config import cpu_precision
 from tripose.run.runtime import keep_freed_memory
 
 
@@ -24,8 +27,9 @@ def main(batch: int = 1024, repeats: int = 10) -> dict:
     torch.manual_seed(0)
     db = fake_set(6 * 623, 6, 64, 0)
     fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
-    out = {}
-    for bf16 in (False, True):
+    native = cpu_precision().startswith("bf16")
+    out = {"bf16": native}
+    for bf16 in (False, True) if native else (False,):
         p = Predictor(DescriptorNet(4, 32, 64), fmt, db, [f"o{i}" for i in range(6)], 64, k=5, bf16=bf16)
         x = torch.randn(batch, 4, 64, 64)
         t = median_time(lambda: p.match_inputs(x), repeats)
@@ -41,20 +45,26 @@ def main(batch: int = 1024, repeats: int = 10) -> dict:
     box_db.centre = torch.tensor([0.0, 0.0, 1.0]).repeat(len(box_db), 1)
     box_db.focal = torch.full((len(box_db),), 64 * 572.4 / (1.2 * 70))
     pb = Predictor(DescriptorNet(3, 32, 64), InputFormat(("rgb",), "fixed", 0.25), box_db, [f"o{i}" for i in range(6)], 64,
-                   k=5, bf16=True, crop="box")
+                   k=5, bf16=native, crop="box")
     out["image_detection_box_ms"] = 1e3 * median_time(lambda: pb.predict(rgb, LINEMOD_K, bbox=[280, 200, 80, 80]), repeats)
     return out
 
 
 def report(r: dict) -> str:
+    bf16 = "batched_patches_per_s_bf16" in r
+    batched = f"{r['batched_patches_per_s_bf16']:,.0f}" if bf16 else "not timed (no bf16 units)"
+    single = f"{r['single_patch_ms_bf16']:.2f}" if bf16 else "-"
+
+    def detection(value: float) -> str:  # in the column of the precision it was timed in
+        return f"| | {value:.1f} |" if r.get("bf16", True) else f"| {value:.1f} | |"
+
     return "\n".join([
         "| measure | fp32 | bf16 autocast |", "|---|---|---|",
-        f"| batched (1024 patches): patches/s, descriptor + 1-NN over 3,738 templates | {r['batched_patches_per_s']:,.0f} | {r['batched_patches_per_s_bf16']:,.0f} |",
-        f"| one patch: latency (ms) | {r['single_patch_ms']:.2f} | {r['single_patch_ms_bf16']:.2f} |",
-        f"| one detection in a 640x480 RGB-D image (crop, rounds, pose): ms | | {r['image_detection_ms']:.1f} |",
-        f"| one detection in a 640x480 colour image, box crops (one cut, one match): ms | | {r['image_detection_box_ms']:.1f} |",
+        f"| batched (1024 patches): patches/s, descriptor + 1-NN over 3,738 templates | {r['batched_patches_per_s']:,.0f} | {batched} |",
+        f"| one patch: latency (ms) | {r['single_patch_ms']:.2f} | {single} |",
+        f"| one detection in a 640x480 RGB-D image (crop, rounds, pose): ms {detection(r['image_detection_ms'])}",
+        f"| one detection in a 640x480 colour image, box crops (one cut, one match): ms {detection(r['image_detection_box_ms'])}",
     ])
-
 
 if __name__ == "__main__":
     print(report(main()))

@@ -158,7 +158,7 @@ def main() -> None:
     # --- predictor ----------------------------------------------------------------------------
     pr = predictor.main()
     results["predictor"] = pr
-    pbest = max(pr["batched_patches_per_s"], pr["batched_patches_per_s_bf16"])
+    pbest = max(pr["batched_patches_per_s"], pr.get("batched_patches_per_s_bf16", 0.0))
     sections += ["## Predictor", f"Target: >= 2,000 patches/s batched. Measured {pbest:,.0f}: {_verdict(pbest >= 2000)}.",
                  predictor.report(pr)]
     dr = detection_real.main()

@@ -4,7 +4,11 @@ Issue 5's target: >= 1,000 patches/s forward+backward for a 300-triplet (900-pat
 Lightning figure is the median duration between ``on_train_batch_start`` and
 ``on_train_batch_end`` (forward, loss, logging, backward, Adam) on a fixed batch, so batch
 generation is left out (``bench.batch_generation`` times it); the bare figure is the same
-forward, loss, backward and Adam step without Lightning.
+forward, loss, backward and Adam step without Lightning. ``bf16-mixed`` is timed only where the
+CPU runs bfloat16 on its own units (:func:`tripose.run.config.cpu_precision`, as the trainer
+chooses): elsewhere oneDNN emulates it (the paper network's step took 8.8 s against 975 ms in
+fp32 on an AVX2-only EPYC), no run would use it, and its 40 Lightning and 21 bare steps took
+about 9 minutes of that ``make bench``.
 
 ``python -m bench.training``
 """
@@ -28,6 +32,7 @@ from tripose.lit.module import TriposeModule
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
 from tripose.run.builders import input_dtype
+from tripose.run.config import cpu_precision
 from tripose.run.runtime import keep_freed_memory
 
 
@@ -51,6 +56,11 @@ class _StepTimer(L.Callback):
         self.times.append(time.perf_counter() - self._t)
 
 
+def precisions() -> tuple[str, ...]:
+    """The precisions to time: fp32 always, bf16 autocast where the CPU has bf16 units."""
+    return ("bf16-mixed", "32-true") if cpu_precision().startswith("bf16") else ("32-true",)
+
+
 def main(batch: int = 300, steps: int = 40) -> dict:
     keep_freed_memory()
     torch.manual_seed(0)
@@ -58,7 +68,7 @@ def main(batch: int = 300, steps: int = 40) -> dict:
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
     out = {}
-    for precision in ("bf16-mixed", "32-true"):
+    for precision in precisions():
         # The batch as tripose.train makes it for this precision (bfloat16 for bf16-mixed).
         x = TripletBatches(train, db, sampler, FractalNoise(), fmt, batch, 1, input_dtype=input_dtype(precision)).make_batch()
         net = DescriptorNet(4, 32, 64)
@@ -84,6 +94,9 @@ def report(r: dict, batch: int = 300) -> str:
     for p, v in r.items():
         lines.append(f"| {p} | {v['lightning_ms']:.0f} | {v['lightning_patches_per_s']:,.0f} | {v['bare_ms']:.0f} | "
                      f"{v['bare_patches_per_s']:,.0f} | {v['overhead']:.2f} |")
+    if "bf16-mixed" not in r:
+        lines += ["", ("bf16-mixed: not timed, this CPU has no bfloat16 units (oneDNN would emulate it; the trainer "
+                       "runs `32-true` here, `trainer.precision`).")]
     return "\n".join(lines)
 
 

@@ -106,3 +106,30 @@ def test_detection_bench_matches_as_each_preset_is_configured():
     assert "| `lmo_colour`'s matching (words), one detection per call | 9.50 | 9.90 |" in text
     assert "| `lmo_colour`'s matching, a frame's detections in one call, per detection | 4.25 | 5.00 |" in text
     assert "lmo_synthetic" not in text and "start-up" not in text
+
+
+def test_training_bench_times_bf16_only_where_the_cpu_runs_it(monkeypatch):
+    from bench import training
+
+    monkeypatch.setattr(training, "cpu_precision", lambda: "32-true")
+    assert training.precisions() == ("32-true",)
+    row = {"lightning_ms": 500.0, "bare_ms": 450.0, "lightning_patches_per_s": 1800.0, "bare_patches_per_s": 2000.0,
+           "overhead": 1.11}
+    text = training.report({"32-true": row})
+    assert "| 32-true | 500 | 1,800 | 450 | 2,000 | 1.11 |" in text and "bf16-mixed: not timed" in text
+    monkeypatch.setattr(training, "cpu_precision", lambda: "bf16-mixed")
+    assert training.precisions() == ("bf16-mixed", "32-true")
+    assert "not timed" not in training.report({"bf16-mixed": row, "32-true": row})
+
+
+def test_predictor_bench_report_puts_each_figure_in_its_precision():
+    from bench import predictor
+
+    fp32 = {"bf16": False, "batched_patches_per_s": 3739.0, "single_patch_ms": 1.1, "image_detection_ms": 15.9,
+            "image_detection_box_ms": 8.1}
+    text = predictor.report(fp32)
+    assert "| 3,739 | not timed (no bf16 units) |" in text and "| one patch: latency (ms) | 1.10 | - |" in text
+    assert "(crop, rounds, pose): ms | 15.9 | |" in text and "(one cut, one match): ms | 8.1 | |" in text
+    both = {**fp32, "bf16": True, "batched_patches_per_s_bf16": 9426.0, "single_patch_ms_bf16": 0.96}
+    text = predictor.report(both)
+    assert "| 3,739 | 9,426 |" in text and "(crop, rounds, pose): ms | | 15.9 |" in text
