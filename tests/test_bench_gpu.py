@@ -133,3 +133,15 @@ def test_predictor_bench_report_puts_each_figure_in_its_precision():
     both = {**fp32, "bf16": True, "batched_patches_per_s_bf16": 9426.0, "single_patch_ms_bf16": 0.96}
     text = predictor.report(both)
     assert "| 3,739 | 9,426 |" in text and "(crop, rounds, pose): ms | | 15.9 |" in text
+
+
+def test_machine_names_the_units_its_figures_depend_on():
+    from bench.machine import cpu_model
+
+    def info(flags: str) -> str:
+        return f"processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 {flags}\n\nprocessor\t: 1\nmodel name\t: AMD EPYC\n"
+
+    assert cpu_model(info("avx avx2 fma")) == "AMD EPYC (AVX2 only)"
+    assert cpu_model(info("avx2 avx512f avx512_bf16")) == "AMD EPYC with AVX-512"
+    assert cpu_model(info("avx2 avx512f amx_bf16 amx_tile")) == "AMD EPYC with AMX"
+    assert cpu_model(info("sse4_2")) == "AMD EPYC"
