@@ -51,12 +51,12 @@ def main(batch: int = 1024, repeats: int = 10) -> dict:
 
 
 def report(r: dict) -> str:
-    bf16 = "batched_patches_per_s_bf16" in r
+    bf16 = r.get("bf16", True)  # results written before the flag were all timed with bf16 units
     batched = f"{r['batched_patches_per_s_bf16']:,.0f}" if bf16 else "not timed (no bf16 units)"
     single = f"{r['single_patch_ms_bf16']:.2f}" if bf16 else "-"
 
     def detection(value: float) -> str:  # in the column of the precision it was timed in
-        return f"| | {value:.1f} |" if r.get("bf16", True) else f"| {value:.1f} | |"
+        return f"| | {value:.1f} |" if bf16 else f"| {value:.1f} | |"
 
     return "\n".join([
         "| measure | fp32 | bf16 autocast |", "|---|---|---|",
@@ -65,6 +65,7 @@ def report(r: dict) -> str:
         f"| one detection in a 640x480 RGB-D image (crop, rounds, pose): ms {detection(r['image_detection_ms'])}",
         f"| one detection in a 640x480 colour image, box crops (one cut, one match): ms {detection(r['image_detection_box_ms'])}",
     ])
+
 
 if __name__ == "__main__":
     print(report(main()))
