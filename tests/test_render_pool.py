@@ -71,9 +71,9 @@ if __name__ == "__main__":
     from tripose.data.sets import render_views
     from tripose.render.pool import render_in_workers
     spec = sys.modules["__main__"].__spec__
-    out = render_in_workers([trimesh.creation.box(extents=(0.1, 0.1, 0.1))], [np.eye(3)[None].repeat(4, 0)],
-                            [np.full(4, 0.6)], 64, partial(render_views, patch=PatchSpec(size=32)), 2)
-    assert out[0][0]["rgb"].shape == (4, 3, 32, 32) and out[0][0]["mask"].any()
+    out = list(render_in_workers([trimesh.creation.box(extents=(0.1, 0.1, 0.1))], [np.eye(3)[None].repeat(4, 0)],
+                                 [np.full(4, 0.6)], 64, partial(render_views, patch=PatchSpec(size=32)), 2))
+    assert out[0]["rgb"].shape == (4, 3, 32, 32) and out[0]["mask"].any()
     assert sys.modules["__main__"].__spec__ is spec and spec.name == "entry"
 ''')
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}

@@ -40,6 +40,28 @@ def test_freed_batch_buffers_stay_in_the_heap_for_reuse():
     assert _kept_after_free(True) >= size
 
 
+_TRIM_PROBE = """
+import os, torch
+from tripose.run.runtime import keep_freed_memory, release_freed_memory
+def rss():
+    return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+assert keep_freed_memory()
+x = torch.empty(900, 4, 64, 64).fill_(1)
+del x
+kept = rss()
+assert release_freed_memory()
+print(kept - rss())
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc_trim")
+def test_release_hands_the_kept_blocks_back_after_the_preparation():
+    out = subprocess.run([sys.executable, "-c", _TRIM_PROBE], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    size = 900 * 4 * 64 * 64 * 4
+    assert int(out.stdout.strip()) > 0.9 * size  # the freed 59 MB leave the resident set
+
+
 def test_device_names():
     import torch
 

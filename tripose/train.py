@@ -17,7 +17,7 @@ from tripose.run.folders import RunDirError, find_checkpoint
 from tripose.run.members import ensemble_figures, train_members
 from tripose.run.outputs import format_table, write_descriptors
 from tripose.run.resume import resume_config
-from tripose.run.runtime import keep_freed_memory
+from tripose.run.runtime import keep_freed_memory, release_freed_memory
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +50,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     t0 = time.perf_counter()
     dm = build_datamodule(cfg)
     dm.setup()
+    release_freed_memory()  # the preparation's temporaries, before the steps start reusing blocks
     t_prep = time.perf_counter() - t0
     module = build_module(cfg, dm)
     trainer = build_trainer(cfg)

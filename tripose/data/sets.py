@@ -7,7 +7,7 @@ into patches by :func:`tripose.data.patches.extract`.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict
 from functools import partial
 
@@ -108,6 +108,29 @@ def _render_box_crop(renderer: object, R: np.ndarray, t: np.ndarray, patch: Patc
     return Cut(p, Rc, Rc @ t, patch.size * LINEMOD_K[0, 0] / (2 * half))
 
 
+_SET_KEYS = ("rgb", "depth", "mask", "q", "centre", "focal")
+
+
+def _join(pieces: Iterator[dict[str, np.ndarray]], total: int) -> dict[str, np.ndarray]:
+    """Copies consecutive pieces of a set (their arrays' first axis: views) into arrays of
+    ``total`` views allocated once, dropping each piece once copied: the set is held once plus
+    one piece. (Keeping the pieces and concatenating them held it twice, and three times when a
+    pool's chunks were joined per object first: a 15-object set in two render workers peaked at
+    3.9 GiB, against 3.0 in one process.)"""
+    out: dict[str, np.ndarray] = {}
+    at = 0
+    for piece in pieces:
+        if not out:
+            out = {k: np.empty((total, *piece[k].shape[1:]), piece[k].dtype) for k in _SET_KEYS}
+        n = len(piece["q"])
+        for k in _SET_KEYS:
+            out[k][at: at + n] = piece[k]
+        at += n
+    if at != total:
+        raise RuntimeError(f"rendered {at} views, expected {total}")
+    return out
+
+
 def render_patches(
     renderer: object | None,
     meshes: Sequence[trimesh.Trimesh],
@@ -136,18 +159,19 @@ def render_patches(
     if workers > 1:
         from tripose.render.pool import render_in_workers
 
-        chunks = render_in_workers(meshes, rotations, distances, patch.size * patch.render_scale,
+        pieces = render_in_workers(meshes, rotations, distances, patch.size * patch.render_scale,
                                    partial(render_views, patch=patch), workers, desc, lights)
-        per_obj = [{k: np.concatenate([c[k] for c in cs]) for k in cs[0]} for cs in chunks]
+        out = _join(pieces, sum(len(Rs) for Rs in rotations))
     else:
-        per_obj = []
-        # One bar over every object's views: its estimate covers the whole set, not one object.
-        with tqdm(total=sum(len(Rs) for Rs in rotations), desc=f"render {desc}", unit="view", leave=False) as bar:
+        def per_object(bar):
             for o, (mesh, Rs, ds) in enumerate(zip(meshes, rotations, distances)):
                 bar.set_description(f"render {desc}: object {o + 1} of {len(meshes)}")
                 renderer.set_mesh(mesh)
-                per_obj.append(render_views(renderer, Rs, ds, patch, lights=None if lights is None else lights[o], progress=bar))
-    out = {k: np.concatenate([a[k] for a in per_obj]) for k in ("rgb", "depth", "mask", "q", "centre", "focal")}
+                yield render_views(renderer, Rs, ds, patch, lights=None if lights is None else lights[o], progress=bar)
+
+        # One bar over every object's views: its estimate covers the whole set, not one object.
+        with tqdm(total=sum(len(Rs) for Rs in rotations), desc=f"render {desc}", unit="view", leave=False) as bar:
+            out = _join(per_object(bar), bar.total)
     out["obj"] = np.concatenate([np.full(len(Rs), o, np.int64) for o, Rs in enumerate(rotations)])
     return out
 

@@ -91,8 +91,12 @@ def render_in_workers(
     workers: int,
     desc: str = "render",
     lights: Sequence[np.ndarray] | None = None,
-) -> list[list[dict[str, np.ndarray]]]:
-    """Renders every object's views in ``workers`` spawned processes.
+) -> Iterator[dict[str, np.ndarray]]:
+    """Renders every object's views in ``workers`` spawned processes, yielding the chunks as
+    they come, in order (object by object, each object's views in order).
+
+    A generator, so that the caller can copy each chunk into place and drop it: the set is then
+    held once, not once in chunks and again joined. The pool lives while it is iterated.
 
     Args:
         meshes: the objects.
@@ -104,29 +108,31 @@ def render_in_workers(
         workers: processes (>= 2; one process needs no pool).
         lights: per object, optional (N_o, 7) sampled lights, chunked like the views.
 
-    Returns:
-        Per object, its chunks' arrays in view order.
+    Yields:
+        Each chunk's arrays (at most ``CHUNK`` views of one object).
     """
-    if workers < 2:
+    if workers < 2:  # checked at the call, not at the first chunk
         raise ValueError(f"render_in_workers needs >= 2 workers, got {workers}")
+    return _chunks_in_workers(meshes, rotations, distances, side, render_views, workers, desc, lights)
+
+
+def _chunks_in_workers(meshes, rotations, distances, side, render_views, workers, desc, lights):
     tasks = [
         (o, Rs[i: i + CHUNK], ds[i: i + CHUNK], render_views, None if lights is None else lights[o][i: i + CHUNK])
         for o, (Rs, ds) in enumerate(zip(rotations, distances)) for i in range(0, len(Rs), CHUNK)
     ]
-    out: list[list] = [[] for _ in meshes]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init,
                              initargs=(list(meshes), side, workers)) as pool:
-        # map keeps the task order; chunks of one object are contiguous, so appending restores it.
+        # map keeps the task order, and an object's chunks are contiguous in it.
         with _spawn_without_main():  # the workers start at the first submission
             results = pool.map(_run, tasks)
-        # One bar over every view of every object (chunks arrive in order, each one object's).
+        # One bar over every view of every object.
         total = sum(len(t[1]) for t in tasks)
         with tqdm(total=total, desc=f"render {desc} ({workers} workers)", unit="view", leave=False) as bar:
             for (o, Rs, *_), arrays in zip(tasks, results):
                 bar.set_description(f"render {desc} ({workers} workers): object {o + 1} of {len(meshes)}")
                 bar.update(len(Rs))
-                out[o].append(arrays)
-    return out
+                yield arrays
 
 
 def _init_scenes(bank: Sequence[trimesh.Trimesh], textures: Sequence[np.ndarray], shadows: bool, side: int,

@@ -46,6 +46,26 @@ def keep_freed_memory(mmap_threshold: int = 256 << 20, trim_threshold: int = 512
     return _applied
 
 
+def release_freed_memory() -> bool:
+    """Hands the heap's freed memory back to the system (``malloc_trim(0)``), once a one-off
+    phase is over.
+
+    :func:`keep_freed_memory` keeps freed blocks mapped for the training steps to reuse, so the
+    preparation's temporaries (rendered chunks, the pieces of a set before it is joined) would
+    otherwise stay resident through the whole run: a 15-object preparation in two render
+    workers peaked at 3.9 GiB against 3.0 in one. Returns False where glibc is not the allocator.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    trim(0)
+    return True
+
+
 def resolve_device(name: str = "auto") -> torch.device:
     """The torch device of a ``device=`` key: ``auto`` (CUDA when torch sees a GPU, else the
     CPU), ``cpu``, ``cuda`` or ``cuda:<n>``.
