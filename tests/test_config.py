@@ -77,6 +77,8 @@ def test_in_channels_follow_patch_channels():
         ("early_stop_patience=2.5", "early_stop_patience"),
         ("early_stop_patience=5 callbacks.model_checkpoint.monitor=null", "early_stop_patience"),
         ("members=0", "members"),
+        ("render_workers=0", "render_workers"),
+        ("render_workers=many", "render_workers"),
         ("retrieval.aspect_tol=-0.1", "retrieval.aspect_tol"),
         ("retrieval.aspect_tol=true", "retrieval.aspect_tol"),
     ],
@@ -139,3 +141,19 @@ def test_cpu_precision_is_bf16_only_where_the_cpu_runs_it():
     native = torch.ops.mkldnn._is_mkldnn_bf16_supported()
     assert cpu_precision() == ("bf16-mixed" if native else "32-true")
     assert compose([]).trainer.precision == cpu_precision()
+
+
+def test_render_workers_auto_is_one_per_core_up_to_four(monkeypatch):
+    """The default renders the large sets in one process per core (the sets do not depend on it)."""
+    import os
+
+    from tripose.run.config import MAX_AUTO_RENDER_WORKERS, render_workers
+
+    assert compose([]).render_workers == "auto"
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(2)))
+    assert render_workers("auto") == 2
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0})
+    assert render_workers("auto") == 1
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(64)))
+    assert render_workers("auto") == MAX_AUTO_RENDER_WORKERS == 4
+    assert render_workers(3) == 3

@@ -24,7 +24,7 @@ from tripose.lit.callbacks import WeightEMA
 from tripose.lit.module import TriposeModule
 from tripose.render.lighting import LightSpec
 from tripose.retrieval.match import RetrievalSettings
-from tripose.run.config import ConfigError
+from tripose.run.config import ConfigError, render_workers
 
 
 def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
@@ -55,7 +55,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         sampling=sampling,
         cache_dir=cfg.paths.cache_dir,
         seed=cfg.seed,
-        render_workers=cfg.get("render_workers", 1),
+        render_workers=render_workers(cfg.get("render_workers", 1)),
         input_dtype=input_dtype(cfg.trainer.get("precision")),
         lighting=light_spec(cfg),
         occlusion=occlusion(cfg),

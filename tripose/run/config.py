@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -47,6 +48,26 @@ def _hydra_subdir(resume: str | None) -> str:
 # Registered on import by every entry point that composes conf/train.yaml under @hydra.main.
 OmegaConf.register_new_resolver("tripose.run_dir_or", _run_dir_or, replace=True)
 OmegaConf.register_new_resolver("tripose.hydra_subdir", _hydra_subdir, replace=True)
+
+
+#: ``render_workers=auto`` starts one render process per core, up to this many: each holds its
+#: own torch, pyrender and GL context (about 450 MB resident here).
+MAX_AUTO_RENDER_WORKERS = 4
+
+
+def render_workers(value: object) -> int:
+    """The ``render_workers`` key as a process count: an integer >= 1, or ``auto`` (one per
+    core this process may run on, at most :data:`MAX_AUTO_RENDER_WORKERS`; 1 on one core).
+
+    Raises:
+        ConfigError: naming the key.
+    """
+    if value == "auto":
+        return max(1, min(MAX_AUTO_RENDER_WORKERS, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                          else os.cpu_count() or 1))
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(f"render_workers must be an integer >= 1 or auto, got {value!r}")
+    return value
 
 
 def validate(cfg: DictConfig) -> None:
@@ -123,6 +144,7 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"views.distance={v.distance} must exceed half of patch.cube={cfg.patch.cube}")
     if cfg.trainer.max_epochs is not None and cfg.trainer.max_epochs < 1:
         raise ConfigError(f"trainer.max_epochs must be >= 1, got {cfg.trainer.max_epochs}")
+    render_workers(cfg.get("render_workers", 1))
     members = cfg.get("members", 1)
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
         raise ConfigError(f"members must be an integer >= 1 (networks trained, one per seed), got {members!r}")
