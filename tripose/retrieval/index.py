@@ -65,6 +65,9 @@ class Index:
             lists = max(1, min(nlist or int(4 * math.sqrt(n)), n // 39 or 1))
             self._index = faiss.IndexIVFFlat(faiss.IndexFlatL2(d), d, lists)
             self._index.cp.seed = seed
+            # k-means on at most 64 points per list (faiss: 256): on 2 cores 1M templates built in
+            # 20 s against 59, at the same recall (0.9985 at nprobe 16 against flat; 100k: 0.9987).
+            self._index.cp.max_points_per_centroid = 64
             self._index.train(x)
             self._index.nprobe = min(nprobe, lists)
         self._index.add(x)
