@@ -56,14 +56,14 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
 
     step = bare_step(net, loss, opt, x, dt == torch.bfloat16)
 
-    rows = []
-    for name, noise in ((n, configured_noise(n)) for n in noises):
-        ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, InplaneJitter(7.5), input_dtype=dt)
-        # alternating with steps: this VM's speed drifts by 20-30% over tens of seconds, and timing
-        # the two in separate windows made their ratio swing by as much
-        t_batch, t_step = interleaved_times([ds.make_batch, step], repeats)
-        rows.append({"noise": name, "batch_ms": 1e3 * t_batch, "step_ms": 1e3 * t_step, "ratio": t_batch / t_step})
-    return rows
+    makers = [TripletBatches(train, db, sampler, configured_noise(n), fmt, batch, 1, InplaneJitter(7.5), input_dtype=dt).make_batch
+              for n in noises]
+    # Every noise's batch and one step in turn: this VM's speed drifts by 20-30% over tens of
+    # seconds, and timing them in separate windows made their ratio swing by as much. The step
+    # is the same for every noise (the same network on batches of one shape), so one step per
+    # round serves them all: a quarter of the steps of a pair per noise, the bulk of the time.
+    *t_batches, t_step = interleaved_times([*makers, step], repeats)
+    return [{"noise": n, "batch_ms": 1e3 * t, "step_ms": 1e3 * t_step, "ratio": t / t_step} for n, t in zip(noises, t_batches)]
 
 
 def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
@@ -102,8 +102,9 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     return [{"stage": name, "ms": 1e3 * t} for (name, _), t in zip(calls, times)]
 
 
-def report(rows: list[dict], batch: int, channels) -> str:
-    lines = [f"Batch generation, {batch} triplets, channels {list(channels)}, in-plane roll +-7.5 deg (torch {torch.__version__}, {torch.get_num_threads()} threads)",
+def report(rows: list[dict], batch: int, channels, repeats: int = 20) -> str:
+    lines = [(f"Batch generation, {batch} triplets, channels {list(channels)}, in-plane roll +-7.5 deg, medians of {repeats} "
+              f"calls (torch {torch.__version__}, {torch.get_num_threads()} threads)"),
              "", "| noise | make_batch (ms) | training step (ms) | batch / step |", "|---|---|---|---|"]
     lines += [f"| {r['noise']} | {r['batch_ms']:.1f} | {r['step_ms']:.1f} | {100 * r['ratio']:.1f}% |" for r in rows]
     return "\n".join(lines)
@@ -116,4 +117,4 @@ if __name__ == "__main__":
     ap.add_argument("--channels", default="rgb,depth")
     a = ap.parse_args()
     ch = tuple(a.channels.split(","))
-    print(report(main(a.batch, a.repeats, ch), a.batch, ch))
+    print(report(main(a.batch, a.repeats, ch), a.batch, ch, a.repeats))

@@ -4,7 +4,8 @@ with recall@1 >= 0.99 against faiss flat).
 Templates are synthetic but shaped like learned descriptors: objects far apart (the loss pushes
 different objects beyond its margin), each object's templates along a smooth curve of poses
 with small noise; a query is a template's descriptor plus noise, as a real view lies near its
-nearest template. Times are medians after a warm-up; index building is timed once, apart.
+nearest template. Times are medians after a warm-up (at 1M the exact searches run once, unwarmed);
+index building is timed once, apart.
 
 ``python -m bench.retrieval [--sizes 10000,100000,1000000]``
 """
@@ -34,8 +35,9 @@ def descriptors(n: int, d: int = 32, per_object: int = 2000, seed: int = 0) -> t
     return (x + 0.02 * torch.randn(x.shape, generator=g)).contiguous()
 
 
-def timed(fn, repeats: int) -> tuple[float, object]:
-    out = fn()
+def timed(fn, repeats: int, warmup: bool = True) -> tuple[float, object]:
+    """Median seconds of ``repeats`` calls of ``fn`` (after one warm-up call unless told not to) and its last output."""
+    out = fn() if warmup else None
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -52,8 +54,11 @@ def main(sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000), queries: int = 1
         pick = torch.randint(n, (queries,), generator=g)
         q = db[pick] + 0.05 * torch.randn(queries, db.shape[1], generator=g)
         reps = 3 if n <= 100_000 else 1
+        # At 1M the exact searches take 7-14 s a call here: one call each, no warm-up (half a
+        # minute of make bench saved; a warm-up's page faults are a rounding error on that).
+        warm = n <= 100_000
         torch_index = Index(db, "torch")  # tripose's fallback: blocked matrix products
-        t_bf, (_, brute) = timed(lambda: torch_index.search(q, 1), reps)
+        t_bf, (_, brute) = timed(lambda: torch_index.search(q, 1), reps, warm)
         brute = brute[:, 0]
         if not HAVE_FAISS:
             rows.append({"templates": n, "method": "torch (blocked matmul)", "build_s": 0.0, "search_s": t_bf, "recall": 1.0})
@@ -63,7 +68,7 @@ def main(sizes: tuple[int, ...] = (10_000, 100_000, 1_000_000), queries: int = 1
             t0 = time.perf_counter()
             index = Index(db, "faiss", kind)
             build = time.perf_counter() - t0
-            t, (_, i) = timed(lambda: index.search(q, 1), reps)
+            t, (_, i) = timed(lambda: index.search(q, 1), reps, warm or kind != "flat")
             found[kind] = i[:, 0]
             rows.append({"templates": n, "method": label, "build_s": build, "search_s": t, "recall": None})
         # Recall against faiss flat (the issue's reference). Brute force in torch is exact too, but

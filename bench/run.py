@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import json
 import statistics
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import torch
@@ -78,26 +82,50 @@ def gpu_section() -> str:
     return "## GPU\n\nNo GPU figures yet: no GPU machine was lent to the sessions so far. " + GPU_HOWTO
 
 
+@contextmanager
+def timed(name: str, walls: dict[str, float]) -> Iterator[None]:
+    """Times one part of ``make bench`` into ``walls[name]`` (seconds) and says so on stderr, so a
+    user sees where the run is and the page can say where its minutes went."""
+    print(f"[bench] {name} ...", file=sys.stderr, flush=True)
+    t = time.perf_counter()
+    yield
+    walls[name] = time.perf_counter() - t
+    print(f"[bench] {name}: {walls[name]:.0f} s", file=sys.stderr, flush=True)
+
+
+def walls_report(walls: dict[str, float]) -> str:
+    """The wall time of each part of ``make bench`` against its 15-minute target."""
+    total = sum(walls.values())
+    return "\n".join([
+        "## Where `make bench` spends its time",
+        f"Target: the whole run in <= 15 minutes. Measured {total / 60:.1f} min: {_verdict(total <= 15 * 60)}.", "",
+        "| part | wall (s) |", "|---|---|", *(f"| {k} | {v:.0f} |" for k, v in walls.items())])
+
+
 def main() -> None:
-    sections, results = [], {"machine": machine()}
+    sections, results, walls = [], {"machine": machine()}, {}
     # First, while this process is small: a child forked from a large parent starts with its pages.
     # --- memory ---------------------------------------------------------------------------------
-    mem = memory.main()
+    with timed("memory", walls):
+        mem = memory.main()
     results["memory"] = mem
     mem_section = ["## Memory", f"Target: peak RSS of a LineMOD-sized preparation and training under 8 GiB. Measured "
                  f"{mem['peak_rss_gib']:.2f} GiB: {_verdict(mem['peak_rss_gib'] < 8)}.", memory.report(mem)]
     # --- batch generation (issue 3) ---------------------------------------------------------
     batch_sections = []
-    for channels in (("rgb", "depth"), ("rgb", "depth", "normals"), ("rgb",)):
-        rows = batch_generation.main(300, 20, channels)
-        results["batch_generation_" + "_".join(channels)] = rows
-        batch_sections.append(batch_generation.report(rows, 300, channels))
-    # The ratio swings by about a point from run to run here: two more fractal runs give its range.
-    reps = [next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]]
-    reps += [batch_generation.main(300, 20, ("rgb", "depth"), ("fractal",))[0]["ratio"] for _ in range(2)]
+    with timed("batch generation", walls):
+        # The target's channels get 20 calls a noise; the other two tables, which have no target,
+        # 10 (each call is a batch and a step: half a second on a 2-core AVX2 CPU in fp32).
+        for channels, repeats in ((("rgb", "depth"), 20), (("rgb", "depth", "normals"), 10), (("rgb",), 10)):
+            rows = batch_generation.main(300, repeats, channels)
+            results["batch_generation_" + "_".join(channels)] = rows
+            batch_sections.append(batch_generation.report(rows, 300, channels, repeats))
+        # The ratio swings by about a point from run to run here: two more fractal runs give its range.
+        reps = [next(r for r in results["batch_generation_rgb_depth"] if r["noise"] == "fractal")["ratio"]]
+        reps += [batch_generation.main(300, 20, ("rgb", "depth"), ("fractal",))[0]["ratio"] for _ in range(2)]
+        parts = batch_generation.stages()
     results["batch_generation_fractal_ratio_runs"] = reps
     frac = statistics.median(reps)
-    parts = batch_generation.stages()
     results["batch_generation_stages"] = parts
     top = sorted(parts, key=lambda r: -r["ms"])[:2]
     sections += ["## Online batch generation vs a training step",
@@ -118,21 +146,24 @@ def main() -> None:
                  "Where the fractal batch's time goes (stages timed in turn, apart from the batch; the fill includes the noise):\n\n"
                  "| stage | ms |\n|---|---|\n" + "\n".join(f"| {r['stage']} | {r['ms']:.1f} |" for r in parts),
                  *batch_sections]
-    lb_rows, lb = lmo_batch.preset_batches()
+    with timed("the LM-O preset's batch", walls):
+        lb_rows, lb = lmo_batch.preset_batches()
     results["lmo_batch"] = {"stages": lb_rows, **lb}
     sections += ["### The LM-O colour preset's batch",
                  "No target of its own: the preset's 100-triplet batch with every augmentation on (fractal fill, real "
                  "clutter, occluders, colour jitter, roll) against a bare step of its wide network, random stand-in sets "
                  "of the real sizes (`bench/lmo_batch.py`).", lmo_batch.report(lb_rows, lb)]
     # --- training step (issue 5) ------------------------------------------------------------
-    tr = training.main()
+    with timed("training step", walls):
+        tr = training.main()
     results["training"] = tr
     best = max(v["lightning_patches_per_s"] for v in tr.values())
     sections += ["## Training step: Lightning vs the bare network",
                  f"Target: >= 1,000 patches/s forward+backward at 300 triplets. Measured {best:,.0f} patches/s "
                  f"through Lightning: {_verdict(best >= 1000)}.", training.report(tr)]
     # --- rendering ----------------------------------------------------------------------------
-    rr = rendering.main()
+    with timed("rendering", walls):
+        rr = rendering.main()
     results["rendering"] = rr
     v128 = next(r["views_per_s"] for r in rr if r["size"] == 128)
     sections += ["## Rendering", f"Target: >= 300 views/s at 128 px. Measured {v128:.0f}: {_verdict(v128 >= 300)} "
@@ -140,13 +171,15 @@ def main() -> None:
                  "supersampling, `tripose/render/settings.py`). The set rows render and cut whole sets, with "
                  "`render_workers` processes (their start-up included).", rendering.report(rr)]
     # --- patches and normals ------------------------------------------------------------------
-    pa = patches.main()
+    with timed("patches and normals", walls):
+        pa = patches.main()
     results["patches"] = pa
     sections += ["## Patch extraction and normals", "No target. Extraction converts and re-measures only the source "
                  "pixels under the cube's window; the per-step normals cost is part of the `[rgb, depth, normals]` "
                  "batch figures above.", patches.report(pa)]
     # --- retrieval ----------------------------------------------------------------------------
-    rt = retrieval.main()
+    with timed("retrieval", walls):
+        rt = retrieval.main()
     results["retrieval"] = rt
     big = [r for r in rt if r["templates"] == 1_000_000 and not r["method"].startswith("torch") and r["method"] != "faiss flat"]
     ok = [r for r in big if r["search_s"] <= 1.0 and r["recall"] >= 0.99]
@@ -156,12 +189,14 @@ def main() -> None:
                     if ok else "NOT met: " + ", ".join(f"{r['method']} {r['search_s']:.2f} s, recall {r['recall']:.3f}" for r in big))
                  + ".", retrieval.report(rt)]
     # --- predictor ----------------------------------------------------------------------------
-    pr = predictor.main()
+    with timed("predictor", walls):
+        pr = predictor.main()
     results["predictor"] = pr
     pbest = max(pr["batched_patches_per_s"], pr.get("batched_patches_per_s_bf16", 0.0))
     sections += ["## Predictor", f"Target: >= 2,000 patches/s batched. Measured {pbest:,.0f}: {_verdict(pbest >= 2000)}.",
                  predictor.report(pr)]
-    dr = detection_real.main()
+    with timed("detection on real frames", walls):
+        dr = detection_real.main()
     results["detection_real"] = dr
     sections += ["### One detection on real LM-O frames",
                  f"Target: <= {detection_real.TARGET_MS} ms median per detection (issue 17: 100x OpenCV LINE-2D's ~650 ms "
@@ -170,7 +205,8 @@ def main() -> None:
                  "rounds per detection (the `centre` path, still used by centre-crop runs); a box-crop run takes one cut "
                  "and one match, and the answer's alternatives are converted in one batch.", detection_real.report(dr)]
     # --- time to accuracy -------------------------------------------------------------------
-    ta = time_to_accuracy.main()
+    with timed("time to accuracy", walls):
+        ta = time_to_accuracy.main()
     results["time_to_accuracy"] = ta
     text, ok = time_to_accuracy.verdict(ta)
     target = "target <= 1/3: " + ("no verdict" if ok is None else _verdict(ok))
@@ -183,6 +219,8 @@ def main() -> None:
                                 ROOT / "docs" / "figures" / "time_to_accuracy_bench.png")
     sections[-1] += f"\n\n![validation classification per epoch]({fig.relative_to(ROOT / 'docs')})"
     sections += mem_section
+    results["wall_s"] = walls
+    sections.append(walls_report(walls))
     # --- GPU ----------------------------------------------------------------------------------
     sections.append(lmo_recipe.section())  # recorded by `python -m bench.lmo_recipe` (an hour: not run here)
     sections += [s for s in (hand_notes(),) if s]
