@@ -11,6 +11,7 @@ the real sizes: only tensor work is timed here, not rendering.
 from __future__ import annotations
 
 import argparse
+from functools import lru_cache
 from pathlib import Path
 
 import torch
@@ -23,6 +24,7 @@ from tripose.augment.inplane import InplaneJitter, rotate_patches
 from tripose.augment.packed import BackgroundNoise, NoBackground
 from tripose.data.datamodule import TripletBatches
 from tripose.data.patches import InputFormat
+from tripose.data.samples import SampleSet
 from tripose.data.triplets import TripletSampler
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
@@ -31,6 +33,13 @@ from tripose.run.config import cpu_precision
 from tripose.run.runtime import keep_freed_memory
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "noise"
+
+
+@lru_cache(maxsize=1)
+def _sets() -> tuple[SampleSet, SampleSet]:
+    """Stand-ins of the toy sets' sizes (6 objects: 3,738 templates, 14,154 training views), made
+    once for every call here (2 s each time; nothing here writes to them)."""
+    return fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
 
 
 def configured_noise(name: str, seed: int = 0) -> BackgroundNoise:
@@ -44,7 +53,7 @@ def main(batch: int = 300, repeats: int = 20, channels: tuple[str, ...] = ("rgb"
          noises: tuple[str, ...] = ("none", "white", "fractal", "shapes")) -> list[dict]:
     keep_freed_memory()  # as the training entry point does
     torch.manual_seed(0)
-    db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
+    db, train = _sets()
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt = InputFormat(channels, "fixed", 0.4)
     net = DescriptorNet(sum({"rgb": 3, "depth": 1, "normals": 3}[c] for c in channels), 32, 64)
@@ -72,7 +81,7 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     Shows what bounds the batch time; the stages are the same public calls ``make_batch`` makes.
     """
     keep_freed_memory()
-    db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)
+    db, train = _sets()
     sampler = TripletSampler(train.obj, train.q, db.obj, db.q, seed=0)
     fmt, noise, jitter = InputFormat(("rgb", "depth"), "fixed", 0.4), configured_noise("fractal"), InplaneJitter(7.5)
     ds = TripletBatches(train, db, sampler, noise, fmt, batch, 1, jitter, input_dtype=input_dtype(cpu_precision()))

@@ -59,11 +59,12 @@ def sets(objects: int = 2, workers: tuple[int, ...] = (1, 2)) -> list[dict]:
     return rows
 
 
-def scenes(per_object: int = 40) -> list[dict]:
+def scenes(per_object: int = 20) -> list[dict]:
     """Scene crops (``scenes=cluttered``) of the LM-O scans when ../shared/data/lmo is here, else of
     toy objects: layouts, the visibility passes, the shadowed colour pass and both cuts, per view,
     with the preset's 2-5 neighbours and 0-3 distractors on procedural grounds, in one and in two
-    processes (their start-up included)."""
+    processes (their start-up included). 20 per object (160 LM-O crops): 40 gave the same ms per
+    crop within the VM's drift and cost make bench 25 s more."""
     from pathlib import Path
 
     from tripose.data.samples import PatchSpec

@@ -39,6 +39,9 @@ def train_until(loss: str, max_epochs: int, horizon: int, seed: int, run_dir: Pa
         sys.executable, "-m", "tripose.train", "+experiment=test_b", f"loss={loss}", "model.descriptor_dim=32",
         f"seed={seed}", f"trainer.max_epochs={max_epochs}", f"scheduler.T_max={horizon}", "test_best=false",
         "trainer.enable_progress_bar=false", f"paths.cache_dir={ROOT / '.cache' / 'tripose'}", f"hydra.run.dir={run_dir}",
+        # The level is read off validation; a token test set (10 views per object, not 100) spares
+        # each run rendering and testing what this bench never reads.
+        "data.test_per_object=10",
         f"{stop}_target_=lightning.pytorch.callbacks.EarlyStopping", f"{stop}monitor=val/classification",
         f"{stop}mode=max", f"{stop}stopping_threshold={level}", f"{stop}patience={max_epochs + 1}",
     ]

@@ -8,7 +8,8 @@ forward, loss, backward and Adam step without Lightning. ``bf16-mixed`` is timed
 CPU runs bfloat16 on its own units (:func:`tripose.run.config.cpu_precision`, as the trainer
 chooses): elsewhere oneDNN emulates it (the paper network's step took 8.8 s against 975 ms in
 fp32 on an AVX2-only EPYC), no run would use it, and its 40 Lightning and 21 bare steps took
-about 9 minutes of that ``make bench``.
+about 9 minutes of that ``make bench``. Now 25 Lightning steps (the last 20 timed) and 21
+bare ones.
 
 ``python -m bench.training``
 """
@@ -61,7 +62,7 @@ def precisions() -> tuple[str, ...]:
     return ("bf16-mixed", "32-true") if cpu_precision().startswith("bf16") else ("32-true",)
 
 
-def main(batch: int = 300, steps: int = 40) -> dict:
+def main(batch: int = 300, steps: int = 25) -> dict:  # 20 timed after 5 warm-up steps (40 until session 31)
     keep_freed_memory()
     torch.manual_seed(0)
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)

@@ -87,6 +87,21 @@ def test_make_bench_keeps_the_figures_measured_by_hand(tmp_path, monkeypatch):
     assert run.hand_notes() == ""
 
 
+def test_make_bench_times_its_parts_against_its_15_minutes(capsys):
+    """Each part's wall time goes to stderr as it ends and into a table with the total's verdict."""
+    import time
+
+    from bench import run
+
+    walls: dict[str, float] = {}
+    with run.timed("a part", walls):
+        time.sleep(0.05)
+    assert 0.05 <= walls["a part"] < 5 and "[bench] a part: 0 s" in capsys.readouterr().err
+    assert "Measured 14.0 min: **met**" in run.walls_report({"x": 600.0, "y": 240.0})
+    text = run.walls_report({"x": 600.0, "y": 301.0})
+    assert "Measured 15.0 min: **NOT met**" in text and "| y | 301 |" in text
+
+
 def test_detection_bench_matches_as_each_preset_is_configured():
     from bench import detection_real
 
