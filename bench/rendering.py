@@ -63,8 +63,9 @@ def scenes(per_object: int = 20) -> list[dict]:
     """Scene crops (``scenes=cluttered``) of the LM-O scans when ../shared/data/lmo is here, else of
     toy objects: layouts, the visibility passes, the shadowed colour pass and both cuts, per view,
     with the preset's 2-5 neighbours and 0-3 distractors on procedural grounds, in one and in two
-    processes (their start-up included). 20 per object (160 LM-O crops): 40 gave the same ms per
-    crop within the VM's drift and cost make bench 25 s more."""
+    processes (their start-up included). 20 per object (160 LM-O crops), to keep make bench in
+    its 15 minutes: against 40 per object, one process took 87 ms a crop against 88, and two 78
+    against 65, their pool's start-up being spread over half the crops."""
     from pathlib import Path
 
     from tripose.data.samples import PatchSpec
