@@ -116,7 +116,8 @@ def render_in_workers(
     return _chunks_in_workers(meshes, rotations, distances, side, render_views, workers, desc, lights)
 
 
-def _chunks_in_workers(meshes, rotations, distances, side, render_views, workers, desc, lights):
+def _chunks_in_workers(meshes, rotations, distances, side, render_views, workers, desc, lights) -> Iterator[dict[str, np.ndarray]]:
+    """The generator behind :func:`render_in_workers` (same arguments, already checked)."""
     tasks = [
         (o, Rs[i: i + CHUNK], ds[i: i + CHUNK], render_views, None if lights is None else lights[o][i: i + CHUNK])
         for o, (Rs, ds) in enumerate(zip(rotations, distances)) for i in range(0, len(Rs), CHUNK)
