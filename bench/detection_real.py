@@ -34,7 +34,7 @@ from tripose.data.patches import InputFormat
 from tripose.models.convnet import ConvNet
 from tripose.models.ensemble import DescriptorEnsemble
 from tripose.predictor import Predictor
-from tripose.run.config import cpu_precision
+from tripose.run.config import cpu_has_bf16
 from tripose.run.runtime import keep_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,7 +98,7 @@ def main(max_frames: int = 100) -> dict:
     # One network matched 1-NN (k=5 answers), then each preset's own matching.
     presets = {name: preset_matching(name) for name in PRESETS}
     runs = [("", 1, {"k": 5})] + [(f"{name}_", *m) for name, m in presets.items()]
-    bf16 = cpu_precision().startswith("bf16")
+    bf16 = cpu_has_bf16()
     out["precision"] = "bf16" if bf16 else "fp32"
     out["matching"] = {name: describe(*m) for name, m in presets.items()}
     cache = tempfile.TemporaryDirectory()  # the verification's template features, cut once

@@ -2,7 +2,7 @@
 
 Issue 5's target: >= 2,000 patches/s batched. The network is untrained (speed does not depend
 on the weights); the templates are 6 objects x 623 views as in the toy default. The bf16 column
-and the detections' bf16 autocast need a CPU with bf16 units (:func:`tripose.run.config.cpu_precision`);
+and the detections' bf16 autocast need a CPU with bf16 units (:func:`tripose.run.config.cpu_has_bf16`);
 elsewhere oneDNN emulates bf16, so the detections run in fp32 and the column says "not timed".
 
 ``python -m bench.predictor``
@@ -18,7 +18,7 @@ from tripose.data.patches import InputFormat
 from tripose.geometry.camera import LINEMOD_K
 from tripose.models.descriptor import DescriptorNet
 from tripose.predictor import Predictor
-from tripose.run.config import cpu_precision
+from tripose.run.config import cpu_has_bf16
 from tripose.run.runtime import keep_freed_memory
 
 
@@ -27,7 +27,7 @@ def main(batch: int = 1024, repeats: int = 10) -> dict:
     torch.manual_seed(0)
     db = fake_set(6 * 623, 6, 64, 0)
     fmt = InputFormat(("rgb", "depth"), "fixed", 0.4)
-    native = cpu_precision().startswith("bf16")
+    native = cpu_has_bf16()
     out = {"bf16": native}
     for bf16 in (False, True) if native else (False,):
         p = Predictor(DescriptorNet(4, 32, 64), fmt, db, [f"o{i}" for i in range(6)], 64, k=5, bf16=bf16)

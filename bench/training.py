@@ -5,7 +5,7 @@ Lightning figure is the median duration between ``on_train_batch_start`` and
 ``on_train_batch_end`` (forward, loss, logging, backward, Adam) on a fixed batch, so batch
 generation is left out (``bench.batch_generation`` times it); the bare figure is the same
 forward, loss, backward and Adam step without Lightning. ``bf16-mixed`` is timed only where the
-CPU runs bfloat16 on its own units (:func:`tripose.run.config.cpu_precision`, as the trainer
+CPU runs bfloat16 on its own units (:func:`tripose.run.config.cpu_has_bf16`, as the trainer
 chooses): elsewhere oneDNN emulates it (the paper network's step took 8.8 s against 975 ms in
 fp32 on an AVX2-only EPYC), no run would use it, and its 40 Lightning and 21 bare steps took
 about 9 minutes of that ``make bench``. Now 25 Lightning steps (the last 20 timed) and 21
@@ -33,7 +33,7 @@ from tripose.lit.module import TriposeModule
 from tripose.losses.triplet import TripletPairLoss
 from tripose.models.descriptor import DescriptorNet
 from tripose.run.builders import input_dtype
-from tripose.run.config import cpu_precision
+from tripose.run.config import cpu_has_bf16
 from tripose.run.runtime import keep_freed_memory
 
 
@@ -59,7 +59,7 @@ class _StepTimer(L.Callback):
 
 def precisions() -> tuple[str, ...]:
     """The precisions to time: fp32 always, bf16 autocast where the CPU has bf16 units."""
-    return ("bf16-mixed", "32-true") if cpu_precision().startswith("bf16") else ("32-true",)
+    return ("bf16-mixed", "32-true") if cpu_has_bf16() else ("32-true",)
 
 
 def main(batch: int = 300, steps: int = 25) -> dict:  # 20 timed after 5 warm-up steps (40 until session 31)

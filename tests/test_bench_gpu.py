@@ -126,13 +126,13 @@ def test_detection_bench_matches_as_each_preset_is_configured():
 def test_training_bench_times_bf16_only_where_the_cpu_runs_it(monkeypatch):
     from bench import training
 
-    monkeypatch.setattr(training, "cpu_precision", lambda: "32-true")
+    monkeypatch.setattr(training, "cpu_has_bf16", lambda: False)
     assert training.precisions() == ("32-true",)
     row = {"lightning_ms": 500.0, "bare_ms": 450.0, "lightning_patches_per_s": 1800.0, "bare_patches_per_s": 2000.0,
            "overhead": 1.11}
     text = training.report({"32-true": row})
     assert "| 32-true | 500 | 1,800 | 450 | 2,000 | 1.11 |" in text and "bf16-mixed: not timed" in text
-    monkeypatch.setattr(training, "cpu_precision", lambda: "bf16-mixed")
+    monkeypatch.setattr(training, "cpu_has_bf16", lambda: True)
     assert training.precisions() == ("bf16-mixed", "32-true")
     assert "not timed" not in training.report({"bf16-mixed": row, "32-true": row})
 

@@ -22,13 +22,19 @@ def _in_channels(channels) -> int:
 OmegaConf.register_new_resolver("tripose.in_channels", _in_channels, replace=True)
 
 
-def cpu_precision() -> str:
-    """``trainer.precision`` for the CPU trainer: ``bf16-mixed`` where oneDNN runs bfloat16 on
-    this CPU's own units (AVX-512 or AMX), else ``32-true``. Without them bfloat16 is emulated:
-    on an AVX2-only EPYC the wide network's step took 3.08 s in bf16 against 0.31 s in fp32."""
+def cpu_has_bf16() -> bool:
+    """Whether oneDNN runs bfloat16 on this CPU's own units (AVX-512 or AMX); elsewhere it emulates
+    it, about 10x slower than fp32."""
     import torch
 
-    return "bf16-mixed" if torch.ops.mkldnn._is_mkldnn_bf16_supported() else "32-true"
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def cpu_precision() -> str:
+    """``trainer.precision`` for the CPU trainer: ``bf16-mixed`` where :func:`cpu_has_bf16`, else
+    ``32-true``. Without the units bfloat16 is emulated: on an AVX2-only EPYC the wide network's
+    step took 3.08 s in bf16 against 0.31 s in fp32."""
+    return "bf16-mixed" if cpu_has_bf16() else "32-true"
 
 
 OmegaConf.register_new_resolver("tripose.cpu_precision", cpu_precision, replace=True)
