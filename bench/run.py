@@ -79,7 +79,7 @@ def gpu_section() -> str:
     path = ROOT / "bench" / "results" / "gpu.json"
     if path.is_file():
         return gpu.report(json.loads(path.read_text())) + "\n\n" + GPU_HOWTO
-    return "## GPU\n\nNo GPU figures yet: no GPU machine was lent to the sessions so far. " + GPU_HOWTO
+    return "## GPU\n\nNo GPU figures yet: no GPU machine has been at hand yet. " + GPU_HOWTO
 
 
 @contextmanager

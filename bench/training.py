@@ -62,7 +62,7 @@ def precisions() -> tuple[str, ...]:
     return ("bf16-mixed", "32-true") if cpu_has_bf16() else ("32-true",)
 
 
-def main(batch: int = 300, steps: int = 25) -> dict:  # 20 timed after 5 warm-up steps (40 until session 31)
+def main(batch: int = 300, steps: int = 25) -> dict:  # 20 timed after 5 warm-up steps (40 before 21773a5, 2026-12-18)
     keep_freed_memory()
     torch.manual_seed(0)
     db, train = fake_set(6 * 623, 6, 64, 0), fake_set(6 * 2359, 6, 64, 1)

@@ -24,7 +24,7 @@ seed: 0
 # Processes that render the template and training sets on a cache miss (each with its own
 # OpenGL context); the sets are the same for any count. auto: one per core, at most 4 (sets under
 # 2,000 views stay in this process). On 2 cores a 15-object preparation took 132 s in two
-# workers against 193 s in one, at the same peak memory (bench/notes.md, session 31).
+# workers against 193 s in one, at the same peak memory (bench/notes.md).
 render_workers: auto
 # Continue a killed run in its own folder, with its saved config: `resume=outputs/.../runs/<time>`
 # (from its checkpoints/last.ckpt; see tripose/run/resume.py).

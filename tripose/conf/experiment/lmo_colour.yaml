@@ -6,13 +6,13 @@
 # gradients against the crop's (retrieval.verify=edges, LINE-2D's similarity, each template also
 # rolled by +-5 and +-10 deg), only among templates whose silhouette box has the detection box's
 # shape (aspect_tol: the real training crops' 99th percentile of |log(w/h)| against their
-# GT-nearest template). Since session 30; until then two networks of 80 epochs matched as one
-# ensemble with `k=10 refine vote` and in-plane variants. From a fresh clone on a 2-core AVX2-only
-# CPU: 21.8 min against 40.3 min (on a 2-core AMX Xeon) for the pair; on the real test crops
-# classification 0.973 (the same), acc_20 0.603 -> 0.659, acc_20_all 0.587 -> 0.641, but acc_40
-# 0.837 -> 0.798 and the mean error 31.4 -> 39.8 deg: the edges pick the near pose more often,
-# and the pair's far misses were fewer. The pair is still one command: `members=2
-# trainer.max_epochs=80 retrieval.verify=null retrieval.refine=true retrieval.vote=true
+# GT-nearest template). Why one network and the verification rather than two 80-epoch networks
+# matched as one ensemble with `k=10 refine vote` and in-plane variants: from a fresh clone it
+# takes 21.8 min on a 2-core AVX2-only CPU, the pair 40.3 min on a 2-core AMX Xeon; on the real
+# test crops both classify 0.973, and acc_20 is 0.659 against 0.603, acc_20_all 0.641 against
+# 0.587, but acc_40 0.798 against 0.837 and the mean error 39.8 against 31.4 deg: the edges pick
+# the near pose more often, and the pair's far misses were fewer. The pair is one command:
+# `members=2 trainer.max_epochs=80 retrieval.verify=null retrieval.refine=true retrieval.vote=true
 # 'retrieval.inplane_tta=[-7.5,7.5]'`.
 # `python -m tripose.train +experiment=lmo_colour data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
@@ -28,8 +28,9 @@ data:
   root: ${paths.data_dir}/lmo
   crop: box
   real_train_fraction: 0.5
-  # Real crops as half the anchors (data=linemod: 0.3): classification 0.942 -> 0.973 on the real
-  # test crops, acc_20 0.648 -> 0.603 (docs/real-photos.md); p_real=0.3 is the more pose-precise.
+  # Real crops as half the anchors (data=linemod: 0.3): on two 80-epoch networks, classification
+  # 0.973 against 0.942 with 0.3 on the real test crops, acc_20 0.603 against 0.648
+  # (docs/real-photos.md); p_real=0.3 is the more pose-precise.
   p_real: 0.5
 patch:
   channels: [rgb]

@@ -3,13 +3,13 @@
 # from the test frames); backgrounds from the real RGB-D scenes of ../shared/data/backgrounds.
 # Every real crop (visib >= 0.7) is a test crop, cut from its GT box as a detector would give it.
 # Cluttered scene crops (the object among the others on a textured ground, cut from its visible
-# box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.142 -> 0.182 on the real
-# crops. Test queries are gated by their box shape at the scene crops' 99th percentile (0.32: no
-# photo chose it, tripose-diagnose prints it), and the nearest 50 templates, each also rolled by
-# +-5 and +-10 deg and moved by up to a pixel, are re-ranked by their colour gradients against the
-# crop's (retrieval.verify; its settings chosen on rendered crops, bench/verify_settings.py). On
-# the real crops of two 40-epoch runs, acc_20 0.14-0.18 (1-NN) -> 0.51-0.53, classification
-# 0.64-0.67 -> 0.84-0.86.
+# box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.182 on the real crops,
+# against 0.142 without them (1-NN). Test queries are gated by their box shape at the scene
+# crops' 99th percentile (0.32: no photo chose it, tripose-diagnose prints it), and the nearest
+# 50 templates, each also rolled by +-5 and +-10 deg and moved by up to a pixel, are re-ranked by
+# their colour gradients against the crop's (retrieval.verify; its settings chosen on rendered
+# crops, bench/verify_settings.py). On the real crops of two 40-epoch runs, acc_20 0.51-0.53
+# with it against 0.14-0.18 with 1-NN, classification 0.84-0.86 against 0.64-0.67.
 # `python -m tripose.train +experiment=lmo_synthetic data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -30,13 +30,13 @@ data:
 patch:
   channels: [rgb]
 trainer:
-  # 40 epochs, the cosine schedule over them (session 29): from a fresh clone on a 2-core AVX2-only
-  # CPU (fp32, 25.4 s an epoch that day), 6.4 min of preparation and 17.0 min of fit, 23.6 min in
-  # all (about 31 min at session 28's 34 s an epoch), against 58.5 min for the 75-epoch schedule
-  # (best epoch 49, stopped after 64; 43 s an epoch). On the 515 real crops: acc_20 0.500 ->
-  # 0.537 and acc_20_all 0.427 -> 0.450, classification 0.854 -> 0.839; with seed=1, 0.872 /
-  # 0.566 / 0.493 (docs/real-photos.md). 150 epochs gave 0.878 / 0.588 / 0.517 in four times the
-  # fit.
+  # 40 epochs, the cosine schedule over them: from a fresh clone on a 2-core AVX2-only CPU (fp32,
+  # 25.4 s an epoch that day), 6.4 min of preparation and 17.0 min of fit, 23.6 min in all (about
+  # 31 min on a slower day of that VM, 34 s an epoch), against 58.5 min for a 75-epoch schedule
+  # (best epoch 49, stopped after 64; 43 s an epoch). On the 515 real crops: acc_20 0.537 against
+  # 0.500 at 75 epochs, acc_20_all 0.450 against 0.427, classification 0.839 against 0.854; with
+  # seed=1, 0.872 / 0.566 / 0.493 (docs/real-photos.md). 150 epochs gave 0.878 / 0.588 / 0.517 in
+  # four times the fit.
   max_epochs: 40
 # Stop 15 epochs after the last gain in validation acc_20_all (the schedule still spans
 # max_epochs): a guard for longer schedules (`trainer.max_epochs=75` stopped after 64, testing its

@@ -20,4 +20,4 @@ help:
       tripose-preview data=linemod data.root=/data/bop/lmo
     Data: data.root, or the environment's TRIPOSE_DATA (the presets' data folder); caches: TRIPOSE_CACHE.
   footer: |
-    Every config group's options are listed above and the composed config below; README.md explains the keys.
+    Every config group's options are listed above and the composed config below; docs/config-keys.md explains the keys.
