@@ -1,16 +1,17 @@
-"""The gradient verification's settings, measured where no photo is (``retrieval.verify=edges``).
+"""The gradient verification's settings, chosen where no reported figure is (``retrieval.verify=edges``).
 
 The verification's constants (:mod:`tripose.retrieval.verify`: the response's sharpness, the
-query's gradient threshold) and ``retrieval.verify_shift`` were chosen on inputs that tell
-nothing of the real test crops' appearance:
+query's gradient threshold) and ``retrieval.verify_shift`` are chosen by their mean acc_20_all on
+two sets, neither of them reported:
 
 - ``held-out scene crops``: cluttered scene crops rendered as ``scenes=cluttered`` renders the
   training ones (the object among others on a textured ground under a sampled light, cut from
   its visible box), from another seed, so no network trained on them;
-- the ladder's two rendered rungs on the real crops' poses (:func:`tripose.analysis.ladder.synthetic_rungs`):
-  the renders pasted on the crops' surroundings, and the same at the photos' brightness.
+- ``real tune crops``: the real test crops of the ``tune`` frames (:mod:`tripose.data.tune_split`).
 
-The real crops' figures are printed beside them for the record, not to choose by. Every set's
+The ``report`` crops' figures are printed beside them for the record, never to choose by. (The
+ladder's rendered rungs are built from the test crops' own GT poses, distances and surroundings,
+so they choose nothing here; ``tripose.diagnose`` shows them to explain a run.) Every set's
 candidates are the run's own (its ``retrieval`` group: ``verify_k``, the box-shape gate); only the
 scoring changes. Writes ``verify_settings.md`` and ``.json`` under ``out`` (default
 ``<run>/verify_settings``).
@@ -24,11 +25,10 @@ import logging
 import sys
 from dataclasses import replace
 
-from tripose.analysis.ladder import RUNGS, network_inputs, synthetic_rungs
+from tripose.analysis.ladder import network_inputs
 from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.samples import SampleSet
 from tripose.data.scene_set import build_scenes
-from tripose.diagnose import pose_renderer
 from tripose.metrics.pose import retrieval_metrics
 from tripose.retrieval.embed import embed
 from tripose.retrieval.match import match
@@ -45,7 +45,8 @@ MIN_GRADIENT_GRID = (0.01, QUERY_MIN_GRADIENT, MIN_GRADIENT)
 SHIFT_GRID = (0, 1, 2)
 #: Seed offset of the held-out scene crops from the run's own.
 HELD_OUT_SEED = 1000
-CHOOSING = ("held-out scene crops", RUNGS[2], RUNGS[3])
+CHOOSING = ("held-out scene crops", "real tune crops")
+REPORTED = "real report crops (not chosen by)"
 
 
 def measure(run_dir: str, overrides: list[str], out: str | None = None, per_object: int = 100) -> dict:
@@ -66,12 +67,15 @@ def measure(run_dir: str, overrides: list[str], out: str | None = None, per_obje
     spec = replace(dm.scenes, seed=dm.scenes.seed + HELD_OUT_SEED, per_object=per_object)
     arrays, _ = build_scenes(meshes, dm.objects.key(), dm.views, dm.patch, spec, dm.cache_dir)
     scenes = SampleSet.from_arrays(arrays, scene=True)
-    rungs = synthetic_rungs(test, pose_renderer(meshes, dm.patch))
+    if not dm.test_subsets:
+        raise ValueError("bench.verify_settings chooses on the real tune crops: the run's test set must be real "
+                         "(data=linemod or data=bop)")
     sets = {  # name: (rgb in [0, 1], depth, true objects, true rotations, box shapes)
         CHOOSING[0]: (scenes.rgb.float() / 255, scenes.depth.float(), scenes.obj, scenes.q, scenes.box_aspect()),
-        **{name: (rungs.rgb[name], rungs.depth[name], test.obj, rungs.q, rungs.shape) for name in CHOOSING[1:]},
-        "real crops (not chosen by)": (test.rgb.float() / 255, test.depth.float(), test.obj, test.q, test.box_aspect()),
     }
+    for name, role in ((CHOOSING[1], "tune"), (REPORTED, "report")):
+        part = test.subset(dm.test_subsets[role].nonzero().squeeze(1))
+        sets[name] = (part.rgb.float() / 255, part.depth.float(), part.obj, part.q, part.box_aspect())
     plain = EdgeTemplates.from_patches(db.rgb, db.object_mask(), settings.verify_rolls, shift=0)
     grid = list(itertools.product(SHARPNESS_GRID, MIN_GRADIENT_GRID, SHIFT_GRID))
     rows: dict[tuple, dict[str, dict[str, float]]] = {g: {} for g in grid}
@@ -91,8 +95,9 @@ def measure(run_dir: str, overrides: list[str], out: str | None = None, per_obje
     lines = [f"# Verification settings of {ckpt.parent.parent}\n",
              f"Checkpoint {ckpt}; candidates: the nearest {settings.verify_k} templates under the box-shape gate "
              f"{settings.aspect_tol}, rolls {list(settings.verify_rolls)}; {len(scenes)} held-out scene crops "
-             f"(seed {spec.seed}), {len(test)} real crops of {cfg.data.root}. acc_20_all per set (classification in "
-             f"brackets); `mean` is over the three sets that choose: {', '.join(CHOOSING)}.\n",
+             f"(seed {spec.seed}), {len(test)} real test crops of {cfg.data.root} in their tune and report frames. "
+             f"acc_20_all per set (classification in brackets); `mean` is over the sets that choose: "
+             f"{', '.join(CHOOSING)}.\n",
              "| sharpness | query min gradient | shift | " + " | ".join(names) + " | mean |",
              "|---" * (len(names) + 4) + "|"]
     for g in sorted(grid, key=lambda g: -mean[g]):

@@ -92,21 +92,23 @@ def test_diagnose_bad_inputs_say_what_is_wrong(colour_run, tmp_path):
 
 def test_the_verification_settings_bench_scores_its_grid_where_no_photo_is(colour_run, tmp_path):
     """bench/verify_settings.py: every setting of its grid scored on held-out scene crops (another
-    seed than the run's), the rendered rungs and, apart, the real crops; the setting in use marked."""
-    from bench.verify_settings import CHOOSING, HELD_OUT_SEED, MIN_GRADIENT_GRID, SHARPNESS_GRID, SHIFT_GRID, measure
+    seed than the run's) and the real tune crops, and apart on the report crops, which choose
+    nothing; the setting in use marked."""
+    from bench.verify_settings import CHOOSING, HELD_OUT_SEED, MIN_GRADIENT_GRID, REPORTED, SHARPNESS_GRID, SHIFT_GRID, measure
     from tripose.retrieval.verify import QUERY_MIN_GRADIENT, SHARPNESS
 
     run, root, cache = colour_run
     res = measure(str(run), [f"paths.cache_dir={cache}", "retrieval.verify=edges", "retrieval.verify_k=8", "scenes=cluttered",
                              "scenes.textures=null", "scenes.procedural_textures=1"], str(tmp_path / "vs"), per_object=3)
-    assert res["sets"] == {CHOOSING[0]: 6, CHOOSING[1]: 6, CHOOSING[2]: 6, "real crops (not chosen by)": 6}
+    sets = res["sets"]
+    assert set(sets) == {*CHOOSING, REPORTED} and sets[CHOOSING[0]] == 6 and sets[CHOOSING[1]] + sets[REPORTED] == 6
     assert len(res["rows"]) == len(SHARPNESS_GRID) * len(MIN_GRADIENT_GRID) * len(SHIFT_GRID)
     assert res["chosen"] == [SHARPNESS, QUERY_MIN_GRADIENT, 1]
     for row in res["rows"]:
-        assert row["mean"] == pytest.approx(sum(row[n]["acc_20_all"] for n in CHOOSING) / 3)
+        assert row["mean"] == pytest.approx(sum(row[n]["acc_20_all"] for n in CHOOSING) / len(CHOOSING))
         assert all(0 <= row[n]["acc_20_all"] <= row[n]["classification"] <= 1 for n in res["sets"])
     md = (tmp_path / "vs" / "verify_settings.md").read_text()
-    assert md.count(" (now) |") == 1 and "real crops (not chosen by)" in md
+    assert md.count(" (now) |") == 1 and REPORTED in md
     seeds = {json.loads(p.read_text())["spec"]["scenes"]["seed"] for p in cache.glob("scenes-*.json")}
     assert HELD_OUT_SEED in seeds  # the run's seed is 0: the held-out draw is its own
     with pytest.raises(ValueError, match="must set retrieval.verify=edges"):

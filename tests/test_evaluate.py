@@ -240,7 +240,7 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
         f"patch.channels={channels}",
         # Colour alone: 3 steps tell the two objects apart about as often as chance; 40 do.
         *([] if "depth" in channels else ["data.steps_per_epoch=40"])])
-    m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop"])
+    m = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop", "subset=report"])
     csv_path = run / "eval" / "linemod" / "tripose_bop-test.csv"
     lines = csv_path.read_text().splitlines()
     assert lines[0] == "scene_id,im_id,obj_id,score,R,t,time"
@@ -278,14 +278,28 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
     for key in ("ar_mssd", "ar_mspd", "add_s_0.1d"):
         assert 0 <= m[f"test/bop/{key}"] <= matched / (len(lines) - 1) + 1e-9, key
     assert m["test/bop/ar_mssd_mspd"] == pytest.approx((m["test/bop/ar_mssd"] + m["test/bop/ar_mspd"]) / 2)
+    # The fixed tune/report halves: every crop and every BOP target in one of them, each with its
+    # figures, n and 95% interval, in the evaluation's and the training run's metrics.json.
+    trained_m = json.loads((run / "metrics.json").read_text())
+    saved = json.loads((run / "eval" / "linemod" / "metrics.json").read_text())
+    for figures in (m, saved, trained_m):
+        assert figures["tune/n"] + figures["report/n"] == figures["test/n"]
+        for p in ("test", "tune", "report"):
+            lo, hi = figures[f"{p}/classification_ci95"]
+            assert 0 <= lo <= figures[f"{p}/classification"] <= hi <= 1
+            assert f"{p}/acc_20_all_ci95" in figures and f"{p}/n_classified" in figures
+    assert saved["tune/bop/n"] + saved["report/bop/n"] == saved["test/bop/n"]
+    lo, hi = saved["report/bop/ar_mssd_ci95"]
+    assert 0 <= lo <= saved["report/bop/ar_mssd"] <= hi <= 1
+    # The targets scored, in BOP's format beside the CSV.
+    targets = json.loads((run / "eval" / "linemod" / "targets.json").read_text())
+    assert sum(t["inst_count"] for t in targets) == m["test/bop/n"]
     if "depth" in channels:  # depth puts translations within 5 cm: the loosest MSPD thresholds pass some
         assert m["test/bop/ar_mspd"] > 0
         return
     # The same boxes as a detector's file, plus a false positive of lower score in each frame:
     # every detection gets a row with the detector's score, and the greedy matching finds the
     # same estimates for the targets, so the recalls do not move.
-    import json
-
     info = json.loads((root / "test" / "000001" / "scene_gt_info.json").read_text())
     scene_gt = json.loads((root / "test" / "000001" / "scene_gt.json").read_text())
     frames = {int(line.split(",")[1]) for line in lines[1:]}

@@ -10,12 +10,14 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from tripose.data.atomic import write_json_atomic
+from tripose.data.tune_split import ROLES
 from tripose.lit.callbacks import log_run_hparams
+from tripose.metrics.intervals import rate_intervals
 from tripose.run.builders import build_datamodule, build_module, build_trainer
 from tripose.run.config import validate
 from tripose.run.folders import RunDirError, find_checkpoint
 from tripose.run.members import ensemble_figures, train_members
-from tripose.run.outputs import format_table, write_descriptors
+from tripose.run.outputs import format_table, summary_line, write_descriptors
 from tripose.run.resume import resume_config
 from tripose.run.runtime import keep_freed_memory, release_freed_memory
 
@@ -32,8 +34,9 @@ def _command_line() -> tuple[list[str], dict[str, str] | None]:
     return list(hc.overrides.task), dict(hc.runtime.choices)
 
 
-def run(cfg: DictConfig) -> dict[str, float]:
-    """Trains, tests, writes ``metrics.json`` into the run directory, returns the metrics.
+def run(cfg: DictConfig) -> dict[str, float | list[float]]:
+    """Trains, tests, writes ``metrics.json`` into the run directory, returns the metrics (the
+    rates' 95% intervals as ``<key>_ci95: [lo, hi]``).
 
     With ``resume=<run_dir>``, continues that run from its ``last.ckpt`` with its saved config.
     """
@@ -78,12 +81,16 @@ def run(cfg: DictConfig) -> dict[str, float]:
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
         "train/steps": float(trainer.global_step),
     })
+    metrics.update(rate_intervals(metrics))  # each rate's 95% interval and what it counts
     if trainer.is_global_zero:  # every rank holds the same gathered figures; one writes them
         write_json_atomic(out_dir / "metrics.json", metrics)
         log_run_hparams(trainer, OmegaConf.to_container(cfg, resolve=True), metrics)
         if module.last_eval:
             write_descriptors(out_dir / "test_descriptors.npz", module.last_eval, dm.names)
         log.info("test figures\n" + format_table(metrics, dm.names))
+        for role in ROLES:  # a real test set's fixed halves: settings are chosen on tune, report is quoted
+            if f"{role}/n" in metrics:
+                log.info(f"{role} crops: {summary_line(metrics, role)}")
         log.info(f"metrics: {out_dir / 'metrics.json'}")
     return metrics
 

@@ -23,6 +23,7 @@ import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
+from tripose.data.box_jitter import jitter_box
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
 from tripose.data.view import View
@@ -151,6 +152,9 @@ class BopObjects:
         min_visib: keep GT instances with ``visib_fract >= min_visib`` (scene_gt_info.json).
         names: optional {obj_id: name}; default ``obj_<id>``.
         models: models folder name.
+        targets: a BOP targets file (relative to ``root``): its instances are the test set.
+        box_jitter: the GT boxes' detector-like jitter J (``data.box_jitter``, 0: none) and
+            box_seed its seed (:mod:`tripose.data.box_jitter`).
     """
 
     def __init__(
@@ -163,7 +167,11 @@ class BopObjects:
         names: Mapping[int, str] | None = None,
         models: str = "models",
         targets: str | None = None,
+        box_jitter: float = 0.0,
+        box_seed: int = 0,
     ) -> None:
+        self.box_jitter, self.box_seed = float(box_jitter), int(box_seed)
+        jitter_box([0, 0, 1, 1], self.box_jitter, 0, 0, 0, 0)  # the range check, before any reading
         self.root = require_root(root, "BOP dataset root", "give the BOP dataset root, e.g. data.root=../shared/data/lmo")
         self.models_dir = self.root / models
         if not self.models_dir.is_dir():
@@ -320,7 +328,8 @@ class BopObjects:
 
     def instance_box(self, scene: int, frame: int, k: int) -> list[float]:
         """The GT detection box [x, y, w, h] of the ``k``-th GT instance of a frame: ``bbox_visib``
-        (what a detector sees), else ``bbox_obj``.
+        (what a detector sees), else ``bbox_obj``; with ``box_jitter``, jittered as a detector's
+        box would be (:func:`tripose.data.box_jitter.jitter_box`).
 
         Raises:
             ValueError: naming scene_gt_info.json and the frame when the instance has no box.
@@ -333,7 +342,23 @@ class BopObjects:
         if not box or len(box) != 4 or box[2] <= 0 or box[3] <= 0:
             raise ValueError(f"{where}: frame {frame}, instance {k} has no bbox_visib/bbox_obj box "
                              f"(got {box!r}), which data.crop=box needs")
-        return [float(b) for b in box]
+        return jitter_box(box, self.box_jitter, self.box_seed, scene, frame, k)
+
+    def frame_instances(self, scene: int, frame: int) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+        """Every GT instance of a frame, in GT order: (object id, R (3, 3), t (3,) in mm, its
+        ``visib_fract``, 1 when scene_gt_info.json has none), whatever its object or visibility."""
+        _, _, info = self._gt[scene]
+        entries = info.get(str(frame), [])
+        out = []
+        for k in range(len(self._gt[scene][0][str(frame)])):
+            o, R, t = self.gt_pose(scene, frame, k)
+            out.append((o, R, t, float(entries[k].get("visib_fract", 1.0)) if k < len(entries) else 1.0))
+        return out
+
+    def target_count(self, scene: int, frame: int, obj_id: int) -> int | None:
+        """The targets file's ``inst_count`` of an object in a frame (None: no targets file, or
+        not a target)."""
+        return None if self._targets is None else self._targets.get((scene, frame, obj_id))
 
     def frames(self) -> set[tuple[int, int]]:
         """Every posed (scene, image) id of the scenes read."""
@@ -427,17 +452,22 @@ class BopObjects:
         return crops.arrays()
 
 
-def _read_targets(path: Path) -> set[tuple[int, int, int]]:
+def _read_targets(path: Path) -> dict[tuple[int, int, int], int]:
     """The (scene, image, object) ids of a BOP targets file (``test_targets_bop19.json``: a list of
-    ``{"scene_id", "im_id", "obj_id", "inst_count"}``); every GT instance of a listed object in a
-    listed image is a target."""
+    ``{"scene_id", "im_id", "obj_id", "inst_count"}``) with their ``inst_count``; every GT instance
+    of a listed object in a listed image is cut, and BOP scores the ``inst_count`` most visible
+    (:class:`tripose.metrics.bop_errors.PoseErrors`). A repeated entry replaces the earlier one, as
+    in bop_toolkit."""
     entries = read_json(path, "test targets (data.targets)")
     if not isinstance(entries, list) or not entries:
         raise ValueError(f"{path}: a BOP targets file is a non-empty JSON list of {{scene_id, im_id, obj_id, inst_count}}")
-    out = set()
+    out = {}
     for i, e in enumerate(entries):
         try:
-            out.add((int(e["scene_id"]), int(e["im_id"]), int(e["obj_id"])))
+            count = int(e["inst_count"])
+            if count < 1:
+                raise ValueError(f"inst_count {count} < 1")
+            out[(int(e["scene_id"]), int(e["im_id"]), int(e["obj_id"]))] = count
         except (KeyError, TypeError, ValueError, OverflowError) as err:
             raise ValueError(f"{path}: entry {i} is not {{scene_id, im_id, obj_id, inst_count}} ({err!r})") from None
     return out

@@ -20,7 +20,7 @@ from tripose.augment.packed import BackgroundNoise
 from tripose.augment.photometric import Photometric
 from tripose.data.normals import normals_from_depth
 from tripose.data.patches import InputFormat
-from tripose.data.real_split import split_real
+from tripose.data.real_split import split_real, split_real_by_frames
 from tripose.data.samples import EvalSpec, PatchSpec, SampleSet, ViewSpec
 from tripose.data.scene_layout import SceneSpec
 from tripose.data.scene_set import build_scenes
@@ -28,6 +28,7 @@ from tripose.data.sets import build_real, build_sets, summary
 from tripose.data.source import KnowsSymmetries, RealFrames
 from tripose.data.streams import reseed
 from tripose.data.triplets import SamplingSpec, TripletSampler
+from tripose.data.tune_split import crop_roles, frame_positions, role_masks
 from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.render.lighting import LightSpec
 
@@ -274,6 +275,9 @@ class TriposeDataModule(L.LightningDataModule):
         self.cache_dir, self.seed, self.eval_batch_size = cache_dir, seed, eval_batch_size
         self.sets: dict[str, SampleSet] | None = None
         self.real_test_info: dict | None = None
+        # Real test sets only: per role of tripose.data.tune_split (tune, report), the (Q,) mask
+        # of the test crops that have it; the figures are given for each besides the whole set.
+        self.test_subsets: dict[str, torch.Tensor] = {}
         self.real_train_crops: SampleSet | None = None  # the real crops the split gave S_train
         self.symmetries: list[torch.Tensor] | None = None
         self.cache_hits: dict[str, bool] = {}
@@ -349,8 +353,15 @@ class TriposeDataModule(L.LightningDataModule):
             )
         real = SampleSet.from_arrays(arrays, real=True)
         db = self.sets["db"]
-        fraction = self.sampling.real_train_fraction
-        tr, te = split_real(real.obj, real.q, db.obj, db.q, fraction, self.seed)
+        fraction, how = self.sampling.real_train_fraction, self.sampling.real_split
+        # Every posed frame of the source decides the frames' roles, not just those with crops,
+        # so a frame's role does not move with data.min_visib or data.obj_ids.
+        frames = self.objects.frames() if hasattr(self.objects, "frames") else zip(arrays["scene"], arrays["frame"])
+        roles = crop_roles(arrays["scene"], arrays["frame"], frame_positions(frames), how)
+        if how == "frames":
+            tr, te = split_real_by_frames(roles)
+        else:
+            tr, te = split_real(real.obj, real.q, db.obj, db.q, fraction, self.seed)
         if len(te) == 0:
             raise ValueError(f"data.real_train_fraction={fraction} leaves no real sample for the test set")
         if "train" in self.sets:
@@ -361,6 +372,8 @@ class TriposeDataModule(L.LightningDataModule):
             self.sets["train"] = SampleSet.cat([self.sets["train"], real.subset(tr), *extra])
         self.sets["test"] = real.subset(te)
         self.real_test_info = {k: arrays[k][te.numpy()] for k in ("scene", "frame", "inst", "visib")}
+        self.real_test_info["role"] = roles[te.numpy()]
+        self.test_subsets = role_masks(roles[te.numpy()])
         self.real_train_crops = real.subset(tr)  # the split's training half (tripose-diagnose reads it)
 
     def embed(self, net: torch.nn.Module, name: str, bf16: bool = False) -> torch.Tensor:

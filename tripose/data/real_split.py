@@ -38,3 +38,18 @@ def split_real(
     keep = torch.ones(len(obj), dtype=torch.bool)
     keep[tr] = False
     return tr, keep.nonzero().squeeze(1)
+
+
+def split_real_by_frames(roles: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """``data.real_split=frames``: the crops of the frames whose role is ``train``
+    (:func:`tripose.data.tune_split.crop_roles` with ``real_split=frames``) join S_train, the
+    others are S_test, so no test crop shares its frame with a training crop.
+
+    Args:
+        roles: (N,) each real crop's role (``tune``, ``report`` or ``train``).
+
+    Returns:
+        (train indices, test indices), both sorted.
+    """
+    train = torch.from_numpy(np.asarray(roles) == "train")
+    return train.nonzero().squeeze(1), (~train).nonzero().squeeze(1)

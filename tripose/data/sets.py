@@ -289,6 +289,8 @@ def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.
             "filters": {"min_visib": getattr(objects, "min_visib", 0.0)}, "set": "real", "real_version": REAL_VERSION}
     if patch.crop != "centre":  # centre crops keep their cache keys
         spec["crop"] = {"mode": patch.crop, "box_scale": patch.box_scale}
+        if getattr(objects, "box_jitter", 0):  # unjittered boxes keep theirs
+            spec["crop"]["box_jitter"] = [objects.box_jitter, objects.box_seed]
     return load_or_build(cache_dir, "real", spec,
                          lambda: objects.real_samples(patch.cube, patch.size, patch.crop, patch.box_scale))
 

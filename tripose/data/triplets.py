@@ -21,6 +21,9 @@ class SamplingSpec:
         near_k, p_near: near-pose pushers (see :class:`TripletSampler`).
         real_train_fraction: for sources with real frames, the fraction of real crops (those
             nearest a template) that joins S_train; the rest is the test set.
+        real_split: how the real crops are split: ``poses`` (by ``real_train_fraction``, the
+            paper's) or ``frames`` (the crops of half of the frames train, and no test crop's
+            frame does: :mod:`tripose.data.tune_split`).
         p_real: probability that an anchor is a real crop (None: uniform over S_train).
         p_real_background: probability that a rendered anchor gets a real training crop's
             surroundings as background (:class:`tripose.augment.clutter.RealClutter`; 0: off).
@@ -37,6 +40,7 @@ class SamplingSpec:
     near_k: int = 0
     p_near: float = 0.5
     real_train_fraction: float = 0.5
+    real_split: str = "poses"
     p_real: float | None = None
     p_real_background: float = 0.0
     p_real_swap: float = 0.0

@@ -33,7 +33,8 @@ def tensorboard_writer(trainer: L.Trainer):
 def log_run_hparams(trainer: L.Trainer, config: dict, metrics: dict[str, float]) -> None:
     """The composed config (flattened keys, ``data/root``, ...) with the final overall test figures
     as TensorBoard hparams: the HParams tab then compares the jobs of a sweep side by side."""
-    final = {k: float(v) for k, v in metrics.items() if k.startswith("test/") and k.count("/") == 1}
+    final = {k: float(v) for k, v in metrics.items()
+             if k.startswith("test/") and k.count("/") == 1 and isinstance(v, (int, float))}  # no intervals
     for lg in trainer.loggers:
         if isinstance(lg, TensorBoardLogger):
             lg.log_hyperparams(config, final)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import logging
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 
 import lightning as L
@@ -33,6 +33,8 @@ class TriposeModule(L.LightningModule):
         symmetries: optional per-object (n_o, 4) symmetry quaternions; adds the ``*_sym`` metrics.
         retrieval: how queries are matched (:class:`tripose.retrieval.match.RetrievalSettings`;
             the default is the paper's 1-NN).
+        test_subsets: per name, a (Q,) bool mask over the test set whose figures the test also
+            gives under that prefix (a real test set's ``tune`` and ``report`` crops).
 
     After each evaluation, ``last_metrics`` holds the metrics and ``last_eval`` the descriptors,
     objects, rotations and predictions, for callbacks (figures) and entry points.
@@ -47,12 +49,15 @@ class TriposeModule(L.LightningModule):
         names: Sequence[str] = (),
         symmetries: Sequence[torch.Tensor] | None = None,
         retrieval: RetrievalSettings = RetrievalSettings(),
+        test_subsets: Mapping[str, torch.Tensor] | None = None,
     ) -> None:
         super().__init__()
         # Not logged here: the run logs its whole config with the final test figures at the end
         # (tripose.lit.callbacks.log_run_hparams), one HParams session per run.
-        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries", "retrieval"], logger=False)
+        self.save_hyperparameters(ignore=["net", "loss", "optimizer", "scheduler", "symmetries", "retrieval", "test_subsets"],
+                                  logger=False)
         self.symmetries, self.retrieval = symmetries, retrieval
+        self.test_subsets = dict(test_subsets or {})
         self.last_eval: dict[str, torch.Tensor] = {}
         self.net, self.loss_fn, self.optimizer_factory, self.scheduler_factory = net, loss, optimizer, scheduler
         self.names = list(names)
@@ -109,8 +114,9 @@ class TriposeModule(L.LightningModule):
             edges = edge_inputs(edge_templates(db.get("rgb"), db.get("mask"), settings), qs.get("rgb"))
         elif settings.verify is not None:  # validation matches the descriptors alone
             settings = replace(settings, verify=None)
+        subsets = self.test_subsets if prefix == "test" else None
         ev = evaluate_descriptors(db["f"], db["obj"], db["q"], qs["f"], qs["obj"], qs["q"], settings,
-                                  self.names or None, prefix, self.symmetries, aspect=aspect, **edges)
+                                  self.names or None, prefix, self.symmetries, aspect=aspect, subsets=subsets, **edges)
         m, res = ev.metrics, ev.matches
         self.last_metrics = m
         self.last_eval = {"prefix": prefix, "db": db, "queries": qs, "pred_obj": res.obj, "pred_q": res.q,

@@ -10,7 +10,10 @@ Errors of an estimate (R_e, t_e) against the ground truth (R_g, t_g) over the mo
   to the nearest estimated point, for symmetric objects. Correct below 0.1 * diameter.
 
 The average recall of an error is the fraction of targets correct, averaged over its thresholds;
-an estimate of the wrong object (or none) counts as wrong at every threshold. Continuous
+an estimate of the wrong object (or none) counts as wrong at every threshold. Which estimates
+score and which targets they may take follow bop_toolkit's BOP19 evaluation (:class:`PoseErrors`):
+per image and object, the ``inst_count`` best-scored estimates, matched greedily at each
+threshold to the ``inst_count`` most visible GT instances; recalls pooled over every target. Continuous
 symmetries are discretised as bop_toolkit does: ceil(pi / step) rotations about the axis, so the
 points farthest from the axis travel at most ``step`` diameters between neighbours.
 
@@ -18,12 +21,14 @@ Pure numpy; no I/O. Units: whatever the points and translations share (BOP: mill
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-MSSD_TAUS: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(1, 11))
-MSPD_TAUS_PX: tuple[float, ...] = tuple(float(5 * i) for i in range(1, 11))
+# The thresholds as bop_toolkit's eval_bop19_pose.py makes them (np.arange), to the last bit:
+# its 0.15 is 0.15000000000000002, and an error is correct strictly below a threshold.
+MSSD_TAUS: tuple[float, ...] = tuple(float(t) for t in np.arange(0.05, 0.51, 0.05))
+MSPD_TAUS_PX: tuple[float, ...] = tuple(float(t) for t in np.arange(5, 51, 5))
 ADD_TAU: float = 0.1
 BOP_WIDTH: float = 640.0
 
@@ -141,7 +146,21 @@ def bop_scores(mssd_rel: np.ndarray, mspd_px640: np.ndarray, add_rel: np.ndarray
 
 
 class PoseErrors:
-    """Collects the BOP errors of one estimate per target.
+    """Scores estimates frame by frame as bop_toolkit's BOP19 evaluation does.
+
+    Per frame and target object (with its ``inst_count``):
+
+    - the estimates of that object, by descending score (ties in the order given, as a stable
+      sort of the CSV's rows), are cut to the first ``inst_count`` (``n_top=-1``); estimates of an
+      object that is not a target of the frame are ignored;
+    - the valid GT instances are the frame's most visible ones (by ``visib_fract``, ties by GT
+      index) until each target object has ``inst_count`` (``visib_gt_min=-1``);
+    - at each threshold, each estimate in turn takes the unmatched valid instance of its object
+      with the smallest error strictly below the threshold (instances in GT order on ties);
+    - the recall at a threshold is matched instances over valid instances, pooled over frames.
+
+    MSSD and ADD(-S) are infinite when the translations are a diameter or more apart, as
+    bop_toolkit's shortcut has it.
 
     Args:
         points: per object id, (P, 3) model points (BOP: the vertices of ``models_eval``).
@@ -153,7 +172,10 @@ class PoseErrors:
         self.points = {int(o): np.asarray(p, np.float64) for o, p in points.items()}
         self.diameter = {int(o): float(i["diameter"]) for o, i in infos.items()}
         self.syms = {int(o): symmetry_transforms(i, max_sym_step) for o, i in infos.items()}
-        self.rows: list[tuple[float, float, float]] = []
+        # Per valid target instance: its frame and whether it was matched at each threshold of
+        # MSSD (10), MSPD (10) and ADD(-S) (1).
+        self.frames: list[tuple[int, int]] = []
+        self.hits: list[np.ndarray] = []
 
     def errors(
         self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
@@ -165,49 +187,91 @@ class PoseErrors:
         pts, syms, d = self.points[obj_id], self.syms[obj_id], self.diameter[obj_id]
         R_e, t_e = np.asarray(R_e, np.float64), np.asarray(t_e, np.float64).reshape(3)
         R_g, t_g = np.asarray(R_g, np.float64), np.asarray(t_g, np.float64).reshape(3)
+        proj = mspd(R_e, t_e, R_g, t_g, K, pts, syms) * BOP_WIDTH / width
+        if np.linalg.norm(t_e - t_g) >= d:  # bop_toolkit's shortcut: no 3-D error can be correct
+            return np.inf, proj, np.inf
         # ADD-S for objects with any symmetry (the LineMOD convention for eggbox and glue).
         dist = adi(R_e, t_e, R_g, t_g, pts) if len(syms[0]) > 1 else add(R_e, t_e, R_g, t_g, pts)
-        return (mssd(R_e, t_e, R_g, t_g, pts, syms) / d,
-                mspd(R_e, t_e, R_g, t_g, K, pts, syms) * BOP_WIDTH / width,
-                dist / d)
+        return mssd(R_e, t_e, R_g, t_g, pts, syms) / d, proj, dist / d
 
-    def add(
-        self, obj_id: int, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, width: int,
-        est_obj_id: int | None = None, R_e: np.ndarray | None = None, t_e: np.ndarray | None = None,
-    ) -> tuple[float, float, float]:
-        """Scores one target against its own estimate (``est_obj_id``, R_e, t_e), if any.
-
-        Returns:
-            :meth:`errors`, or inf for a wrong object or no estimate.
-        """
-        if est_obj_id != obj_id or R_e is None or t_e is None:
-            row = (np.inf, np.inf, np.inf)
-        else:
-            row = self.errors(obj_id, R_g, t_g, K, width, R_e, t_e)
-        self.rows.append(row)
-        return row
-
-    def add_frame(self, targets: Sequence[tuple[int, np.ndarray, np.ndarray]],
-                  estimates: Sequence[tuple[int, np.ndarray, np.ndarray, float]], K: np.ndarray, width: int) -> None:
-        """Scores a frame's targets against a detector's estimates, which are not paired with them.
-
-        Estimates go by descending score; each takes the unmatched target of its object with the
-        smallest MSSD (BOP matches per threshold; one greedy pass is the same whenever an object
-        has one target per frame, as in LineMOD). A target left unmatched is wrong at every threshold.
+    def add_frame(
+        self, frame: tuple[int, int], gts: Sequence[tuple[int, np.ndarray, np.ndarray, float]],
+        targets: Mapping[int, int], estimates: Sequence[tuple[int, np.ndarray, np.ndarray, float]],
+        K: np.ndarray, width: int,
+    ) -> None:
+        """Scores one frame's estimates against its targets.
 
         Args:
-            targets: (object id, R_g, t_g) per target; estimates: (object id, R_e, t_e, score).
+            frame: its (scene, image) id (the bootstrap resamples whole frames).
+            gts: every GT instance of the frame in GT order: (object id, R_g, t_g, visib_fract).
+            targets: per target object id, its ``inst_count``.
+            estimates: (object id, R_e, t_e, score), in the results file's order.
         """
-        rows: list[tuple[float, float, float] | None] = [None] * len(targets)
-        for obj_id, R_e, t_e, _ in sorted(estimates, key=lambda e: -e[3]):
-            free = [i for i, t in enumerate(targets) if t[0] == obj_id and rows[i] is None]
-            if free:
-                cand = {i: self.errors(obj_id, targets[i][1], targets[i][2], K, width, R_e, t_e) for i in free}
-                best = min(cand, key=lambda i: cand[i][0])
-                rows[best] = cand[best]
-        self.rows.extend(r if r is not None else (np.inf, np.inf, np.inf) for r in rows)
+        budget = {int(o): int(c) for o, c in targets.items()}
+        valid: list[int] = []
+        for i in sorted(range(len(gts)), key=lambda i: -float(gts[i][3])):  # stable: ties in GT order
+            o = int(gts[i][0])
+            if budget.get(o, 0) > 0:
+                valid.append(i)
+                budget[o] -= 1
+        valid.sort()
+        ranked = sorted(range(len(estimates)), key=lambda j: -float(estimates[j][3]))  # stable
+        taus = (MSSD_TAUS, MSPD_TAUS_PX, (ADD_TAU,))
+        for o, count in targets.items():
+            mine = [i for i in valid if int(gts[i][0]) == int(o)]
+            if not mine:
+                continue
+            kept = [j for j in ranked if int(estimates[j][0]) == int(o)][: int(count)]
+            err = {(j, i): self.errors(int(o), gts[i][1], gts[i][2], K, width, estimates[j][1], estimates[j][2])
+                   for j in kept for i in mine}
+            hit = {i: [] for i in mine}
+            for kind, ths in enumerate(taus):
+                for th in ths:
+                    taken: set[int] = set()
+                    for j in kept:
+                        best, best_err = None, th
+                        for i in mine:
+                            e = err[(j, i)][kind]
+                            if i not in taken and e < best_err:
+                                best, best_err = i, e
+                        if best is not None:
+                            taken.add(best)
+                    for i in mine:
+                        hit[i].append(i in taken)
+            for i in mine:
+                self.frames.append((int(frame[0]), int(frame[1])))
+                self.hits.append(np.asarray(hit[i], bool))
 
-    def scores(self, prefix: str = "test/bop") -> dict[str, float]:
-        """:func:`bop_scores` over every target added, plus ``<prefix>/n``."""
-        e = np.asarray(self.rows, np.float64).reshape(-1, 3)
-        return {**bop_scores(e[:, 0], e[:, 1], e[:, 2], prefix), f"{prefix}/n": float(len(e))}
+    def recalls(self) -> np.ndarray:
+        """(N, 3): per valid target, its recall averaged over the thresholds of MSSD, MSPD and ADD(-S)."""
+        if not self.hits:
+            return np.zeros((0, 3))
+        h = np.stack(self.hits).astype(np.float64)
+        n1, n2 = len(MSSD_TAUS), len(MSPD_TAUS_PX)
+        return np.stack([h[:, :n1].mean(1), h[:, n1:n1 + n2].mean(1), h[:, n1 + n2:].mean(1)], axis=1)
+
+    def scores(self, prefix: str = "test/bop", frames: Iterable[tuple[int, int]] | None = None,
+               n_boot: int = 2000) -> dict[str, float | list[float]]:
+        """The recalls over every target scored (or those of ``frames``), each with its 95%
+        interval from a bootstrap over frames (``<key>_ci95``), and ``<prefix>/n`` (targets) and
+        ``<prefix>/frames``.
+
+        Returns:
+            ``<prefix>/ar_mssd``, ``/ar_mspd``, ``/ar_mssd_mspd`` (their mean: BOP's AR without VSD,
+            which needs depth), ``/add_s_0.1d`` (ADD(-S) < 0.1 diameter), their ``_ci95``.
+        """
+        from tripose.metrics.intervals import bootstrap_mean
+
+        r = self.recalls()
+        where = np.asarray(self.frames, np.int64).reshape(-1, 2)
+        if frames is not None:
+            keep = set(map(tuple, frames))
+            sel = np.asarray([tuple(f) in keep for f in where.tolist()], bool)
+            r, where = r[sel], where[sel]
+        group = where[:, 0] * 1_000_000 + where[:, 1]
+        out: dict[str, float | list[float]] = {f"{prefix}/n": float(len(r)), f"{prefix}/frames": float(len(set(group.tolist())))}
+        cols = {"ar_mssd": r[:, 0], "ar_mspd": r[:, 1], "ar_mssd_mspd": r[:, :2].mean(axis=1), "add_s_0.1d": r[:, 2]}
+        for name, v in cols.items():
+            out[f"{prefix}/{name}"] = float(v.mean()) if len(v) else 0.0
+            out[f"{prefix}/{name}_ci95"] = list(bootstrap_mean(v, group, n_boot)) if len(v) else [0.0, 1.0]
+        return out

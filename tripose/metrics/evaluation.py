@@ -6,7 +6,7 @@ means the same wherever it is printed.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -37,7 +37,7 @@ def evaluate_descriptors(
     names: Sequence[str] | None = None, prefix: str = "test", symmetries: Sequence[torch.Tensor] | None = None,
     index: Index | None = None, f_rolled: Sequence[tuple[float, torch.Tensor]] = (),
     aspect: tuple[torch.Tensor, torch.Tensor] | None = None, rolled_db_aspect: Sequence[torch.Tensor] = (),
-    edges: tuple | None = None,
+    edges: tuple | None = None, subsets: Mapping[str, torch.Tensor] | None = None,
 ) -> Evaluation:
     """Matches query descriptors against the templates and computes the figures.
 
@@ -59,6 +59,9 @@ def evaluate_descriptors(
             them, the variants are gated on the plain templates' shapes.
         edges: (the templates' :class:`~tripose.retrieval.verify.EdgeTemplates`, the queries'
             response maps), for ``settings.verify`` (:func:`edge_inputs`).
+        subsets: per name, a (Q,) bool mask of queries whose figures are also given under that
+            name as the prefix (a real test set's ``tune`` and ``report`` crops,
+            :mod:`tripose.data.tune_split`); the matches are the same, only the counting differs.
     """
     if index is None:
         if f_db is None:
@@ -72,6 +75,10 @@ def evaluate_descriptors(
         gates = [aspect if aspect is None or t is None else (aspect[0], t) for t in shapes]
         m = merge_rolled(m, [(a, settings.match(index, db_obj, db_q, f, g)) for (a, f), g in zip(f_rolled, gates)])
     metrics = retrieval_metrics(m.obj, m.q, gt_obj, gt_q, names, prefix, symmetries=symmetries)
+    for name, sel in (subsets or {}).items():
+        if len(sel) != len(gt_obj):
+            raise ValueError(f"the {name!r} subset masks {len(sel)} queries, the set has {len(gt_obj)}")
+        metrics.update(retrieval_metrics(m.obj[sel], m.q[sel], gt_obj[sel], gt_q[sel], names, name, symmetries=symmetries))
     return Evaluation(metrics, m, index)
 
 

@@ -10,9 +10,10 @@ import numpy as np
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
-from tripose.data.atomic import write_text_atomic
+from tripose.data.atomic import write_json_atomic, write_text_atomic
 from tripose.data.bop import BopObjects, bop_results_csv, results_filename
 from tripose.data.detections import read_detections
+from tripose.data.tune_split import ROLES
 from tripose.metrics.bop_errors import PoseErrors
 from tripose.predictor import Predictor
 from tripose.retrieval.index import Index
@@ -34,8 +35,14 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     estimate is the one tripose recognises. Translations refer to the BOP model's origin (the
     meshes were centred on their box centre for rendering); ``time`` is the Predictor's per image.
 
+    Scoring follows bop_toolkit's BOP19 rules (:class:`tripose.metrics.bop_errors.PoseErrors`) for
+    the CSV written and the targets written beside it (``targets.json``): per frame and object,
+    the test instances are the targets, and every estimate of that object, a misrecognised
+    crop's included, competes for them by its score.
+
     Returns:
-        ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)).
+        ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)) with their 95%
+        intervals (a bootstrap over frames), also over the ``tune/bop`` and ``report/bop`` frames.
     """
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
     if info is None or not isinstance(objects, BopObjects):
@@ -55,7 +62,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
         targets.setdefault((int(info["scene"][i]), int(info["frame"][i])), []).append(int(info["inst"][i]))
     dets = read_detections(detections, objects.obj_ids, objects.frames()) if detections else None
     frames = sorted(set(targets) | set(dets or {}))
-    rows = []
+    rows, target_rows = [], []
     for scene, frame in tqdm(frames, desc="export=bop: frames", leave=False):
         insts = targets.get((scene, frame), [])
         if dets is None:
@@ -75,13 +82,26 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
             score = 1.0 / (1.0 + pr.distance) if scores is None else scores[j]
             rows.append({"scene_id": scene, "im_id": frame, "obj_id": obj_id, "score": score, "R": R, "t_mm": t_mm, "time": dt})
             estimates.append((obj_id, R, t_mm, score))
-        gts = [objects.gt_pose(scene, frame, k) for k in insts]
-        if dets is None:  # each target's own estimate
-            for (gt_id, R_g, t_g), (obj_id, R, t_mm, _) in zip(gts, estimates):
-                errors.add(gt_id, R_g, t_g, K, rgb.shape[1], obj_id, R, t_mm)
-        else:
-            errors.add_frame(gts, estimates, K, rgb.shape[1])
+        gts = objects.frame_instances(scene, frame)
+        # The frame's targets: per object, its test instances (the targets file's inst_count
+        # where there is one). A crop recognised as another object is that object's estimate
+        # here, as it is in the CSV, and competes with its true crop's, as in bop_toolkit.
+        counts: dict[int, int] = {}
+        for k in insts:
+            counts[gts[k][0]] = counts.get(gts[k][0], 0) + 1
+        counts = {o: objects.target_count(scene, frame, o) or c for o, c in counts.items()}
+        target_rows += [{"scene_id": scene, "im_id": frame, "obj_id": o, "inst_count": c} for o, c in sorted(counts.items())]
+        errors.add_frame((scene, frame), gts, counts, estimates, K, rgb.shape[1])
     path = out_dir / results_filename("tripose", Path(str(cfg.data.root)).name, str(cfg.data.split))
     write_text_atomic(path, bop_results_csv(rows))
+    # The targets scored, in BOP's targets format: bop_toolkit given this file and the CSV
+    # scores what tripose scores.
+    write_json_atomic(out_dir / "targets.json", target_rows)
     log.info(f"BOP results ({len(rows)} estimates): {path}")
-    return {"export/bop_rows": float(len(rows)), **errors.scores("test/bop")}
+    scored = errors.scores("test/bop")
+    roles = info.get("role")
+    if roles is not None:  # the same matching, counted over the tune and report frames apart
+        for role in ROLES:
+            mine = {(int(s), int(f)) for s, f, r in zip(info["scene"], info["frame"], roles) if r == role}
+            scored.update(errors.scores(f"{role}/bop", mine))
+    return {"export/bop_rows": float(len(rows)), **scored}

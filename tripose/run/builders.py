@@ -116,7 +116,7 @@ def build_module(cfg: DictConfig, dm: TriposeDataModule) -> TriposeModule:
     return TriposeModule(
         net=instantiate(cfg.model), loss=instantiate(cfg.loss), optimizer=instantiate(cfg.optimizer),
         scheduler=instantiate(cfg.scheduler) if cfg.get("scheduler") else None,
-        names=dm.names, symmetries=dm.symmetries, retrieval=retrieval_settings(cfg),
+        names=dm.names, symmetries=dm.symmetries, retrieval=retrieval_settings(cfg), test_subsets=dm.test_subsets,
     )
 
 

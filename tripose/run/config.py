@@ -129,6 +129,7 @@ def validate(cfg: DictConfig) -> None:
     if protocol == "bop" and frac > 0:
         raise ConfigError(f"data.protocol=bop trains on no test image, but data.real_train_fraction={frac}: "
                           "set it to 0, or data.protocol=paper for the paper's split")
+    validate_real_protocol(cfg)
     if cfg.data.get("train_split") and cfg.data.get("train_split") == cfg.data.get("split"):
         raise ConfigError(f"data.train_split={cfg.data.train_split} is the test split itself (data.split)")
     for key in ("p_real_background", "p_real_swap"):
@@ -167,6 +168,49 @@ def validate(cfg: DictConfig) -> None:
     if patience is not None and not (cfg.get("callbacks") or {}).get("model_checkpoint", {}).get("monitor"):
         raise ConfigError("early_stop_patience watches callbacks.model_checkpoint.monitor, which is not set")
     validate_retrieval(cfg)
+
+
+def has_real_frames(cfg: DictConfig) -> bool:
+    """Whether ``cfg.data`` reads real posed frames (a BOP or BigBIRD source), whose crops are
+    the test set."""
+    target = str((cfg.data.get("objects") or {}).get("_target_", ""))
+    return target.endswith(("BopObjects", "BigBirdObjects"))
+
+
+def validate_real_protocol(cfg: DictConfig) -> None:
+    """Checks the keys of the real test crops: ``data.real_split``, ``data.box_jitter``, and the
+    box-shape gate's need of a detection box."""
+    from tripose.data.box_jitter import MAX_BOX_JITTER
+    from tripose.data.tune_split import REAL_SPLITS
+
+    d = cfg.data
+    how = d.get("real_split", "poses")
+    if how not in REAL_SPLITS:
+        raise ConfigError(f"data.real_split must be one of {list(REAL_SPLITS)} (poses: the paper's split by pose; "
+                          f"frames: training crops from frames without test crops), got {how!r}")
+    if how == "frames":
+        if not has_real_frames(cfg):
+            raise ConfigError(f"data.real_split=frames splits real frames, but data={d.get('name')} has none "
+                              "(data=linemod, data=bop or data=bigbird)")
+        if d.get("protocol", "paper") == "bop":
+            raise ConfigError("data.real_split=frames trains on half of the test frames, which data.protocol=bop "
+                              "forbids: use data.protocol=paper")
+    jitter = d.get("box_jitter", 0.0)
+    if isinstance(jitter, bool) or not isinstance(jitter, (int, float)) or not 0 <= jitter < MAX_BOX_JITTER:
+        raise ConfigError(f"data.box_jitter must be a number in [0, {MAX_BOX_JITTER}) (the detector-like box "
+                          f"error), got {jitter!r}")
+    r = cfg.get("retrieval") or {}
+    if has_real_frames(cfg) and r.get("aspect_tol") is not None:
+        from tripose.data.crop import resolve_crop
+
+        channels = list(cfg.patch.channels)
+        if resolve_crop(str(d.get("crop", "auto")), any(c != "rgb" for c in channels)) == "centre":
+            # Centre crops carry no detection box, so the gate would read the GT silhouette's:
+            # an oracle no user has.
+            raise ConfigError(f"retrieval.aspect_tol={r.aspect_tol} gates on the detection box's shape, but "
+                              f"data.crop={d.get('crop', 'auto')} cuts real crops around the GT centre and has no "
+                              "box (the gate would read the GT silhouette): use data.crop=box, or "
+                              "retrieval.aspect_tol=null")
 
 
 def validate_scenes(cfg: DictConfig) -> None:

@@ -50,3 +50,26 @@ def per_object_csv(metrics: dict[str, float], names: list[str], prefix: str = "t
         if f"{p}/n" in metrics:
             w.writerow([label, *(f"{metrics.get(f'{p}/{c}', float('nan')):.6g}" for c in cols)])
     return buf.getvalue()
+
+
+def _ci(metrics: dict, key: str) -> str:
+    ci = metrics.get(f"{key}_ci95")
+    return f" [{ci[0]:.3f}, {ci[1]:.3f}]" if isinstance(ci, (list, tuple)) and len(ci) == 2 else ""
+
+
+def summary_line(metrics: dict, prefix: str) -> str:
+    """One line of a prefix's headline figures with their 95% intervals (``tune``, ``report``)."""
+    parts = [f"n {int(metrics[f'{prefix}/n'])}"]
+    for k in ("classification", "acc_20", "acc_20_all"):
+        if f"{prefix}/{k}" in metrics:
+            parts.append(f"{k} {metrics[f'{prefix}/{k}']:.3f}{_ci(metrics, f'{prefix}/{k}')}")
+    return ", ".join(parts)
+
+
+def bop_line(metrics: dict, prefix: str) -> str:
+    """One line of BOP's recalls under ``prefix`` (``test/bop``, ...) with their 95% intervals."""
+    parts = [f"BOP errors over {int(metrics[f'{prefix}/n'])} targets in {int(metrics.get(f'{prefix}/frames', 0))} frames"]
+    for k, label in (("ar_mssd", "AR_MSSD"), ("ar_mspd", "AR_MSPD"), ("ar_mssd_mspd", "mean (no VSD: colour only)"),
+                     ("add_s_0.1d", "ADD(-S) < 0.1d")):
+        parts.append(f"{label} {metrics[f'{prefix}/{k}']:.3f}{_ci(metrics, f'{prefix}/{k}')}")
+    return ", ".join(parts)

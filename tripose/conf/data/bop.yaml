@@ -18,6 +18,10 @@ data:
   min_visib: 0.7         # keep GT instances with visib_fract >= this (when data.targets is null)
   train_min_visib: 0.7   # the same for the training crops of data.train_split
   real_train_fraction: 0.0  # BOP's protocol; the paper's split: data.protocol=paper data.real_train_fraction=0.5
+  real_split: poses       # with data.protocol=paper: poses (the paper's) | frames (training crops' frames hold no test crop)
+  # Evaluation on detector-like boxes: each GT box side scaled by U(1-J, 1+J), its centre moved
+  # by U(-J/2, J/2) of the side, seeded per instance (0: the GT boxes; in [0, 0.5)).
+  box_jitter: 0.0
   p_real: 0.3            # probability that a training anchor is a real crop (of data.train_split)
   p_real_background: 0.5 # probability that a rendered anchor gets a real training crop's clutter as background
   p_real_swap: 0.0       # probability that a real anchor's photo surroundings are swapped for the fill (its rendered silhouette kept)
@@ -30,6 +34,8 @@ data:
     split: ${data.split}
     min_visib: ${data.min_visib}
     names: ${data.names}
+    box_jitter: ${data.box_jitter}
+    box_seed: ${data.test_seed}
     targets: ${data.targets}
   batch_size: 100
   steps_per_epoch: 100

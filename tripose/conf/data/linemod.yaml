@@ -12,6 +12,13 @@ data:
   obj_ids: null          # object ids (null: every object in the scenes' GT)
   min_visib: 0.7         # keep GT instances with visib_fract >= this
   real_train_fraction: 0.5
+  # poses: the real_train_fraction of each object's crops nearest a template train (the paper's);
+  # frames: the crops of half of the frames train and no test crop shares a frame with them
+  # (stricter: frame-mates share clutter and light). tune/report: tripose/data/tune_split.py
+  real_split: poses
+  # Evaluation on detector-like boxes: each GT box side scaled by U(1-J, 1+J), its centre moved
+  # by U(-J/2, J/2) of the side, seeded per instance (0: the GT boxes; in [0, 0.5)).
+  box_jitter: 0.0
   p_real: 0.3            # probability that a training anchor is a real crop
   p_real_background: 0.5 # probability that a rendered anchor gets a real training crop's clutter as background
   p_real_swap: 0.0       # probability that a real anchor's photo surroundings are swapped for the fill (its rendered silhouette kept)
@@ -25,6 +32,8 @@ data:
     split: ${data.split}
     min_visib: ${data.min_visib}
     names: ${data.names}
+    box_jitter: ${data.box_jitter}
+    box_seed: ${data.test_seed}
   batch_size: 100
   steps_per_epoch: 100
   p_same_object: 0.5
