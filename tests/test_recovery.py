@@ -25,7 +25,12 @@ RESUMABLE = [
 
 
 def _figures(metrics: dict) -> dict:
-    return {k: v for k, v in metrics.items() if not k.startswith("time/")}
+    """The run's figures, its intervals' ends as keys of their own (pytest.approx compares flat dicts)."""
+    out = {}
+    for k, v in metrics.items():
+        if not k.startswith("time/"):
+            out.update({f"{k}[{i}]": x for i, x in enumerate(v)} if isinstance(v, list) else {k: v})
+    return out
 
 
 def _saved_epoch(ckpt: Path) -> int | None:
