@@ -110,7 +110,8 @@ def test_detection_bench_matches_as_each_preset_is_configured():
     members, pair = detection_real.preset_matching("lmo_colour_long")
     assert members == 2 and pair["verify"] is None and pair["inplane_tta"] == (-7.5, 7.5)
     assert detection_real.describe(1, colour) == (
-        f"one network, k=10, gate {colour['aspect_tol']:g}, gradient verification of 50 templates x 5 rolls x 9 offsets")
+        f"one network, k=10, gate {colour['aspect_tol']:g}, gradient verification of {colour['verify_k']} templates x 5 rolls "
+        "x 9 offsets")
     # The report gives each preset measured its two rows, named by the preset and its matching.
     r = {"detections": 3, "frames": 1, "templates": 10, "precision": "fp32", "one_median_ms": 7.0, "one_p90_ms": 8.0,
          "frame_batched_median_ms": 1.0, "frame_batched_p90_ms": 2.0, "matching": {"lmo_colour": "words"},

@@ -2,7 +2,7 @@
 # Colour-only LM-O with the paper's protocol: per object, the half of the real crops nearest in
 # pose to a template join S_train; the other half is the test set. Crops are cut from the GT
 # boxes (bbox_visib, standing in for a detector), as a colour-only user gets them.
-# One network of 40 epochs (cosine over them), its nearest 50 templates re-ranked by their colour
+# One network of 40 epochs (cosine over them), its nearest 30 templates re-ranked by their colour
 # gradients against the crop's (retrieval.verify=edges, LINE-2D's similarity, each template also
 # rolled by +-5 and +-10 deg), only among templates whose silhouette box has the detection box's
 # shape (aspect_tol: the real training crops' 99th percentile of |log(w/h)| against their
@@ -40,5 +40,8 @@ retrieval:
   k: 10
   aspect_tol: 0.26
   verify: edges
-  verify_k: 50
+  # Candidates the verification re-ranks. Chosen on the tune crops (tripose/data/tune_split.py) of
+  # seeds 0 and 1: mean tune acc_20_all 0.642 at 30 against 0.623 at 50 (0.601 at 10, 0.635 at
+  # 20, 0.619 at 100), classification 0.948 against 0.955 (docs/real-photos.md, "Tune and report").
+  verify_k: 30
   verify_rolls: [-10, -5, 5, 10]
