@@ -128,6 +128,32 @@ def test_real_test_sets_have_tune_and_report_halves(bop_root, tmp_path):
     assert int(trained.real.sum()) == 4
 
 
+def test_jittered_boxes_test_the_same_instances(bop_root, tmp_path):
+    """Box crops' poses include the turn onto the box centre's ray, so the paper's split must rank
+    the unjittered crops: a jittered evaluation tests the same instances, in other windows."""
+    from tripose.run.builders import build_datamodule
+
+    base = ["data=linemod", f"data.root={bop_root}", "data.min_visib=0.5", "data.crop=box",
+            f"paths.cache_dir={tmp_path / 'cache'}", *TINY_REAL]
+    sets = []
+    for j in ("0.0", "0.3"):
+        dm = build_datamodule(compose([*base, f"data.box_jitter={j}"]))
+        dm.setup("test")
+        sets.append((dm.real_test_info, dm.sets["test"]))
+    (a, ta), (b, tb) = sets
+    for k in ("scene", "frame", "inst", "role"):
+        assert np.array_equal(a[k], b[k]), k
+    assert not np.array_equal(ta.rgb.numpy(), tb.rgb.numpy())
+    # The split ranks the plain crops' poses, not the jittered ones (which moved with their rays).
+    from tripose.data.samples import SampleSet
+    from tripose.data.sets import build_real
+
+    plain, _ = build_real(BopObjects(bop_root, min_visib=0.5), dm.patch, str(tmp_path / "cache"))
+    shaken, _ = build_real(dm.objects, dm.patch, str(tmp_path / "cache"))
+    ranked = dm._split_poses(SampleSet.from_arrays(shaken, real=True), shaken)
+    assert np.array_equal(ranked.numpy(), plain["q"]) and not np.allclose(shaken["q"], plain["q"])
+
+
 @pytest.mark.parametrize("override, message", [
     ("data.box_jitter=0.5", r"data.box_jitter must be a number in \[0, 0.5\)"),
     ("data.box_jitter=-0.1", r"data.box_jitter must be a number in \[0, 0.5\)"),

@@ -5,11 +5,13 @@ and a batch is a few tensor gathers and a background fill, cheaper than a worker
 """
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 
 import lightning as L
+import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
@@ -361,7 +363,7 @@ class TriposeDataModule(L.LightningDataModule):
         if how == "frames":
             tr, te = split_real_by_frames(roles)
         else:
-            tr, te = split_real(real.obj, real.q, db.obj, db.q, fraction, self.seed)
+            tr, te = split_real(real.obj, self._split_poses(real, arrays), db.obj, db.q, fraction, self.seed)
         if len(te) == 0:
             raise ValueError(f"data.real_train_fraction={fraction} leaves no real sample for the test set")
         if "train" in self.sets:
@@ -375,6 +377,20 @@ class TriposeDataModule(L.LightningDataModule):
         self.real_test_info["role"] = roles[te.numpy()]
         self.test_subsets = role_masks(roles[te.numpy()])
         self.real_train_crops = real.subset(tr)  # the split's training half (tripose-diagnose reads it)
+
+    def _split_poses(self, real: SampleSet, arrays: dict) -> torch.Tensor:
+        """(N, 4) the poses the paper's split ranks the real crops by: the crops' own, or with
+        ``data.box_jitter`` those of the unjittered boxes' crops (a box crop's pose includes the
+        turn onto its box centre's ray), so that jittered boxes test the same instances."""
+        if not getattr(self.objects, "box_jitter", 0):
+            return real.q
+        plain_source = copy.copy(self.objects)
+        plain_source.box_jitter = 0.0
+        plain, _ = build_real(plain_source, self.patch, self.cache_dir)
+        for k in ("scene", "frame", "inst"):
+            if not np.array_equal(plain[k], arrays[k]):
+                raise RuntimeError(f"the jittered and plain real crops list other instances ({k} differs)")
+        return torch.from_numpy(plain["q"])
 
     def embed(self, net: torch.nn.Module, name: str, bf16: bool = False) -> torch.Tensor:
         """(N, D) descriptors of the prepared set ``name`` (``db``, ``test``, ...) by ``net``, in
