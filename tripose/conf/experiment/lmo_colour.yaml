@@ -41,7 +41,7 @@ retrieval:
   aspect_tol: 0.26
   verify: edges
   # Candidates the verification re-ranks. Chosen on the tune crops (tripose/data/tune_split.py) of
-  # seeds 0 and 1: mean tune acc_20_all 0.642 at 30 against 0.623 at 50 (0.601 at 10, 0.635 at
+  # seeds 0 and 1: mean tune acc_20_all 0.642 at 30 against 0.623 at 50 (0.601 at 10, 0.634 at
   # 20, 0.619 at 100), classification 0.948 against 0.955 (docs/real-photos.md, "Tune and report").
   verify_k: 30
   verify_rolls: [-10, -5, 5, 10]
