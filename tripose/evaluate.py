@@ -98,7 +98,8 @@ def evaluate(cfg: DictConfig, ckpt: Path, out_dir: Path, export: str | None = No
     settings = retrieval_settings(cfg)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
-                              f_rolled=rolled, subsets=dm.test_subsets, **gate_inputs(template_shapes(db, settings), test.box_aspect()),
+                              f_rolled=rolled, subsets=dm.test_subsets,
+                              **gate_inputs(template_shapes(db, settings), test.box_aspect()),
                               **edge_inputs(edge_templates(db.rgb, db.object_mask(), settings, dm.cache_dir), test.rgb))
     metrics, res, index = dict(ev.metrics), ev.matches, ev.index
     if export == "bop":

@@ -114,6 +114,7 @@ def ensemble_figures(cfg: DictConfig, dm, ckpt: str | Path, members: list[Path])
     f_db, f_q = dm.embed(net, "db", bf16), dm.embed(net, "test", bf16)
     rolled = embed_rolled(net, dm.fmt, test.rgb, test.depth, test.mask, settings.inplane_tta, bf16, dm.eval_batch_size)
     ev = evaluate_descriptors(f_db, db.obj, db.q, f_q, test.obj, test.q, settings, dm.names, "test", dm.symmetries,
-                              f_rolled=rolled, subsets=dm.test_subsets, **gate_inputs(template_shapes(db, settings), test.box_aspect()),
+                              f_rolled=rolled, subsets=dm.test_subsets,
+                              **gate_inputs(template_shapes(db, settings), test.box_aspect()),
                               **edge_inputs(edge_templates(db.rgb, db.object_mask(), settings, dm.cache_dir), test.rgb))
     return {**{k: float(v) for k, v in ev.metrics.items()}, "eval/networks": float(1 + len(members))}
