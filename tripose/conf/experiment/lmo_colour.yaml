@@ -30,7 +30,8 @@ data:
   real_train_fraction: 0.5
   # Real crops as half the anchors (data=linemod: 0.3): on two 80-epoch networks, classification
   # 0.973 against 0.942 with 0.3 on the real test crops, acc_20 0.603 against 0.648
-  # (docs/real-photos.md); p_real=0.3 is the more pose-precise.
+  # (docs/real-photos.md). Checked on the tune crops (one run each, seed 0): acc_20_all 0.657
+  # against 0.642 with 0.3, classification 0.948 against 0.963.
   p_real: 0.5
 patch:
   channels: [rgb]
