@@ -4,12 +4,12 @@
 # Every real crop (visib >= 0.7) is a test crop, cut from its GT box as a detector would give it.
 # Cluttered scene crops (the object among the others on a textured ground, cut from its visible
 # box like a real crop) are 0.4 of the anchors: at 40 epochs acc_20 0.182 on the real crops,
-# against 0.142 without them (1-NN). Test queries are gated by their box shape at the scene
-# crops' 99th percentile (0.32: no photo chose it, tripose-diagnose prints it), and the nearest
-# 50 templates, each also rolled by +-5 and +-10 deg and moved by up to a pixel, are re-ranked by
-# their colour gradients against the crop's (retrieval.verify; its settings chosen on rendered
-# crops, bench/verify_settings.py). On the real crops of two 40-epoch runs, acc_20 0.51-0.53
-# with it against 0.14-0.18 with 1-NN, classification 0.84-0.86 against 0.64-0.67.
+# against 0.142 without them (1-NN). Test queries are gated by their box shape (aspect_tol,
+# chosen on the tune crops below), and the nearest 50 templates, each also rolled by +-5 and
+# +-10 deg and moved by up to a pixel, are re-ranked by their colour gradients against the
+# crop's (retrieval.verify; its settings chosen on rendered crops, bench/verify_settings.py). On
+# the real crops of two 40-epoch runs, acc_20 0.51-0.53 with it against 0.14-0.18 with 1-NN,
+# classification 0.84-0.86 against 0.64-0.67.
 # `python -m tripose.train +experiment=lmo_synthetic data.root=../shared/data/lmo`
 # Figures and the levers behind these settings: docs/real-photos.md.
 defaults:
@@ -44,7 +44,11 @@ trainer:
 early_stop_patience: 15
 retrieval:
   k: 10
-  aspect_tol: 0.32
+  # The box-shape gate's tolerance. Chosen on the tune crops (tripose/data/tune_split.py) of seeds
+  # 0 and 1: mean tune acc_20_all 0.528 at 0.15 against 0.495 at 0.32 (0.450 at 0.05, 0.519 at
+  # 0.1, 0.511 at 0.2, 0.507 at 0.26, 0.476 at 0.4, 0.461 without), classification 0.893 against
+  # 0.883. A tight gate trusts the box's shape: with detector boxes, measure again.
+  aspect_tol: 0.15
   verify: edges
   verify_k: 50
   verify_rolls: [-10, -5, 5, 10]
