@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 from tqdm.auto import tqdm
 
-from tripose.data.box_jitter import jitter_box
+from tripose.data.box_jitter import check_jitter, jitter_box
 from tripose.data.realcrop import RealCrops
 from tripose.data.source import file_fingerprint, require_root
 from tripose.data.view import View
@@ -170,8 +170,7 @@ class BopObjects:
         box_jitter: float = 0.0,
         box_seed: int = 0,
     ) -> None:
-        self.box_jitter, self.box_seed = float(box_jitter), int(box_seed)
-        jitter_box([0, 0, 1, 1], self.box_jitter, 0, 0, 0, 0)  # the range check, before any reading
+        self.box_jitter, self.box_seed = check_jitter(box_jitter), int(box_seed)  # before any reading
         self.root = require_root(root, "BOP dataset root", "give the BOP dataset root, e.g. data.root=../shared/data/lmo")
         self.models_dir = self.root / models
         if not self.models_dir.is_dir():

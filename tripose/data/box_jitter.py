@@ -15,6 +15,17 @@ import numpy as np
 MAX_BOX_JITTER: float = 0.5
 
 
+def check_jitter(jitter: float) -> float:
+    """``jitter`` as a float after checking its range.
+
+    Raises:
+        ValueError: ``jitter`` outside [0, :data:`MAX_BOX_JITTER`), naming ``data.box_jitter``.
+    """
+    if not 0 <= jitter < MAX_BOX_JITTER:
+        raise ValueError(f"data.box_jitter must be in [0, {MAX_BOX_JITTER}), got {jitter}")
+    return float(jitter)
+
+
 def jitter_box(box: Sequence[float], jitter: float, seed: int, scene: int, frame: int, inst: int) -> list[float]:
     """An [x, y, w, h] box with its sides scaled and its centre moved (see the module); the box
     itself for ``jitter`` 0.
@@ -22,9 +33,7 @@ def jitter_box(box: Sequence[float], jitter: float, seed: int, scene: int, frame
     Raises:
         ValueError: ``jitter`` outside [0, :data:`MAX_BOX_JITTER`), naming ``data.box_jitter``.
     """
-    if not 0 <= jitter < MAX_BOX_JITTER:
-        raise ValueError(f"data.box_jitter must be in [0, {MAX_BOX_JITTER}), got {jitter}")
-    if jitter == 0:
+    if check_jitter(jitter) == 0:
         return [float(b) for b in box]
     x, y, w, h = (float(b) for b in box)
     u = np.random.default_rng([int(seed), int(scene), int(frame), int(inst)]).uniform(-1.0, 1.0, 4)
