@@ -32,6 +32,7 @@ from tripose.data.streams import reseed
 from tripose.data.triplets import SamplingSpec, TripletSampler
 from tripose.data.tune_split import crop_roles, frame_positions, role_masks
 from tripose.geometry.quaternion import matrix_to_quaternion
+from tripose.geometry.sampling import coverage_line, hemisphere_viewpoints, inplane_angles
 from tripose.render.lighting import LightSpec
 
 log = logging.getLogger(__name__)
@@ -331,6 +332,9 @@ class TriposeDataModule(L.LightningDataModule):
         log.info("sets\n" + summary(self.sets, self.names, self.cache_hits))
         if eval_only:
             return
+        v = self.views
+        log.info(coverage_line(v.hemisphere, v.up_axis, len(hemisphere_viewpoints(v.db_level, v.hemisphere)),
+                               len(inplane_angles(v.inplane_max, v.inplane_step))))
         db, tr = self.sets["db"], self.sets["train"]
         # The training colour channels-last, once, in the set this datamodule owns: the batches
         # gather anchors in that layout (TripletBatches copies a set that is not).

@@ -14,6 +14,20 @@ from tripose.render.mesh import load_mesh
 MESH_SUFFIXES = (".ply", ".obj", ".glb", ".gltf", ".off", ".stl")
 
 
+#: Sizes (the bounding box's longest side, metres) of the objects a 40 cm cube and a 0.6 m camera
+#: distance can show: a model outside it is almost always in other units than ``data.units``.
+SIZE_RANGE = (0.01, 3.0)
+
+
+def _units_hint(size: float, units: float) -> str:
+    """The units that would make a model of ``size`` metres (at ``units``) a tabletop object:
+    the first, in order of how often scans and CAD files use them, that makes it 2 cm to 1 m."""
+    for name, scale in (("millimetres", 0.001), ("centimetres", 0.01), ("metres", 1.0), ("inches", 0.0254)):
+        if scale != units and 0.02 <= size / units * scale <= 1.0:
+            return f"is it in {name}? give data.units={scale:g}"
+    return "wrong data.units (metres per model unit)?"
+
+
 class MeshObjects:
     """Every mesh file in ``root`` (sorted by name) is one object, named after its file stem.
 
@@ -21,9 +35,12 @@ class MeshObjects:
         root: folder of mesh files (not searched recursively).
         units: metres per model unit (0.001 for millimetre models, as BOP's).
         color: plain RGB colour for meshes without colours or a readable texture (with a warning).
+        units_check: a model outside :data:`SIZE_RANGE` with ``units`` stops with an error
+            (``data.units_check``); False: a warning, and the model trains as it is.
     """
 
-    def __init__(self, root: str | Path | None, units: float = 1.0, color: tuple[int, int, int] = (180, 180, 180)) -> None:
+    def __init__(self, root: str | Path | None, units: float = 1.0, color: tuple[int, int, int] = (180, 180, 180),
+                 units_check: bool = True) -> None:
         self.root = require_root(root, "mesh folder", "give a folder of PLY/OBJ/glTF meshes")
         if not units > 0:
             raise ValueError(f"data.units must be > 0 (metres per model unit), got {units}")
@@ -37,7 +54,7 @@ class MeshObjects:
         if twice:  # one model in two formats would become two objects of one name
             raise ValueError(f"data.root: {' and '.join(p.name for p in twice[0])} in {self.root} are one object "
                              "in two formats: keep one file per object")
-        self.units, self.color = float(units), tuple(int(c) for c in color)
+        self.units, self.color, self.units_check = float(units), tuple(int(c) for c in color), bool(units_check)
 
     @property
     def names(self) -> list[str]:
@@ -54,8 +71,11 @@ class MeshObjects:
             m = load_mesh(p, scale=self.units, color=self.color)
             lo, hi = m.bounds
             size = float(np.max(hi - lo))
-            if not 0.01 <= size <= 3.0:
-                warnings.warn(f"mesh {p} is {size:.3g} m across with data.units={self.units}: wrong units?", stacklevel=2)
+            if not SIZE_RANGE[0] <= size <= SIZE_RANGE[1]:
+                msg = f"mesh {p} is {size:.3g} m across with data.units={self.units}: {_units_hint(size, self.units)}"
+                if self.units_check:
+                    raise ValueError(f"{msg}; data.units_check=false trains it as it is")
+                warnings.warn(msg, stacklevel=2)
             m.apply_translation(-(lo + hi) / 2)
             out.append(m)
         return out

@@ -4,12 +4,13 @@ in memory (:class:`SampleSet`). Building them is :mod:`tripose.data.sets`' job."
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
 from tripose.data.crop import check_crop
+from tripose.geometry.sampling import check_view_range
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,9 @@ class ViewSpec:
         inplane_max: largest in-plane angle, degrees.
         inplane_step: step between in-plane angles, degrees.
         distance: camera distance to the object centre, metres.
+        hemisphere: ``upper`` (viewpoints on the up axis' side, the paper's) or ``full``
+            (:mod:`tripose.geometry.sampling`).
+        up_axis: the model frame's up axis (``data.up_axis``: ``z``, ``y``, ``-y``, ...).
     """
 
     db_level: int = 2
@@ -32,6 +36,20 @@ class ViewSpec:
     inplane_max: float = 45.0
     inplane_step: float = 15.0
     distance: float = 0.6
+    hemisphere: str = "upper"
+    up_axis: str = "z"
+
+    def __post_init__(self) -> None:
+        check_view_range(self.hemisphere, self.up_axis)
+
+    def key(self) -> dict:
+        """The fields as a cache key; the paper's view range (upper, z up) adds nothing, so the
+        sets cached before the view range was a setting keep their keys."""
+        out = asdict(self)
+        for name, default in (("hemisphere", "upper"), ("up_axis", "z")):
+            if out[name] == default:
+                del out[name]
+        return out
 
 
 @dataclass(frozen=True)

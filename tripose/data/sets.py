@@ -29,26 +29,33 @@ from tripose.geometry.camera import (
 )
 from tripose.geometry.quaternion import matrix_to_quaternion
 from tripose.geometry.sampling import (
+    UP_AXES,
     hemisphere_viewpoints,
     inplane_angles,
     random_hemisphere_viewpoints,
+    up_rotation,
 )
 from tripose.render.lighting import LIT_SETS, LightSpec, sample_lights
 from tripose.render.pool import pool_pays
 from tripose.render.settings import render_settings
 
 
-def grid_rotations(level: int, inplane: bool, inplane_max: float, inplane_step: float) -> np.ndarray:
-    """Object-to-camera rotations of the icosphere grid x in-plane angles; (N, 3, 3)."""
+def grid_rotations(level: int, inplane: bool, inplane_max: float, inplane_step: float, hemisphere: str = "upper",
+                   up_axis: str = "z") -> np.ndarray:
+    """Object-to-camera rotations of the icosphere grid x in-plane angles, in the model frame
+    whose up axis is ``up_axis`` (:func:`tripose.geometry.sampling.up_rotation`); (N, 3, 3)."""
     angles = inplane_angles(inplane_max, inplane_step) if inplane else np.zeros(1)
-    return np.stack([look_at_rotation(v, a) for v in hemisphere_viewpoints(level) for a in angles])
+    U = up_rotation(up_axis)
+    return np.stack([look_at_rotation(v, a) @ U.T for v in hemisphere_viewpoints(level, hemisphere) for a in angles])
 
 
-def random_rotations(n: int, inplane_max: float, rng: np.random.Generator) -> np.ndarray:
-    """Off-grid rotations: uniform upper-hemisphere viewpoints, uniform in-plane angles; (n, 3, 3)."""
-    vs = random_hemisphere_viewpoints(n, rng)
+def random_rotations(n: int, inplane_max: float, rng: np.random.Generator, hemisphere: str = "upper",
+                     up_axis: str = "z") -> np.ndarray:
+    """Off-grid rotations: uniform viewpoints on the view range, uniform in-plane angles; (n, 3, 3)."""
+    vs = random_hemisphere_viewpoints(n, rng, hemisphere)
     angles = rng.uniform(-np.deg2rad(inplane_max), np.deg2rad(inplane_max), size=n)
-    return np.stack([look_at_rotation(v, a) for v, a in zip(vs, angles)])
+    U = up_rotation(up_axis)
+    return np.stack([look_at_rotation(v, a) @ U.T for v, a in zip(vs, angles)])
 
 
 def render_views(
@@ -233,12 +240,12 @@ def build_sets(
     d0 = views.distance
 
     def grid(level: int, inplane: bool):
-        Rs = grid_rotations(level, inplane, views.inplane_max, views.inplane_step)
+        Rs = grid_rotations(level, inplane, views.inplane_max, views.inplane_step, views.hemisphere, views.up_axis)
         return [Rs] * n, [np.full(len(Rs), d0)] * n
 
     def rand(spec: EvalSpec):
         rng = np.random.default_rng(spec.seed)
-        Rs = [random_rotations(spec.per_object, views.inplane_max, rng) for _ in range(n)]
+        Rs = [random_rotations(spec.per_object, views.inplane_max, rng, views.hemisphere, views.up_axis) for _ in range(n)]
         ds = [d0 * (1 + rng.uniform(-spec.distance_jitter, spec.distance_jitter, spec.per_object)) for _ in range(n)]
         return Rs, ds
 
@@ -251,7 +258,7 @@ def build_sets(
     sets, hits = {}, {}
     try:
         for name, (extra, poses, bg_seed) in ((k, plans[k]) for k in names):
-            spec = {**base, "set": name, "views": {**asdict(views), **extra}}
+            spec = {**base, "set": name, "views": {**views.key(), **extra}}
             lit = lighting is not None and name in lighting.sets
             if lit:
                 spec["lighting"] = lighting.key()
@@ -261,7 +268,7 @@ def build_sets(
                 lights = None
                 if lit:  # one generator per set, drawn in view order: any worker count, same lights
                     rng = np.random.default_rng([lighting.seed, LIT_SETS.index(name)])
-                    lights = [sample_lights(R, lighting, rng) for R in Rs]
+                    lights = [sample_lights(R, lighting, rng, UP_AXES[views.up_axis]) for R in Rs]
                 pooled = pool_pays(sum(len(r) for r in Rs), workers)  # small sets: this process
                 a = render_patches(None if pooled else get_renderer(), meshes, Rs, ds, patch, name,
                                    workers if pooled else 1, lights)

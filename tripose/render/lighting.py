@@ -6,9 +6,10 @@ light per view (Sundermeyer et al., ECCV 2018, randomise the light position and 
 specular and ambient levels of each render) draws:
 
 - a direction: with probability ``p_headlight`` near the camera's axis (tilted by up to
-  ``headlight_tilt`` degrees), else around the scene's overhead light, the object's +z (LineMOD
-  objects stand upright on their table, and the templates look from the upper hemisphere),
-  tilted by up to ``max_tilt`` degrees in a random azimuth;
+  ``headlight_tilt`` degrees), else around the scene's overhead light, the object's up axis
+  (+z unless ``data.up_axis`` says otherwise: LineMOD objects stand upright on their table, and
+  the templates look from the upper hemisphere), tilted by up to ``max_tilt`` degrees in a
+  random azimuth;
 - the lamp's intensity, the ambient level, and the material's metallic and roughness factors
   (the specular term of pyrender's metallic-roughness shading), each uniform in its range.
 
@@ -93,13 +94,15 @@ def _tilted(axis: np.ndarray, max_deg: float, rng: np.random.Generator) -> np.nd
     return np.cos(tilt) * axis + np.sin(tilt) * (np.cos(phi) * u + np.sin(phi) * v)
 
 
-def sample_lights(rotations: np.ndarray, spec: LightSpec, rng: np.random.Generator) -> np.ndarray:
+def sample_lights(rotations: np.ndarray, spec: LightSpec, rng: np.random.Generator,
+                  up: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
     """One light per view.
 
     Args:
         rotations: (N, 3, 3) object-to-camera rotations of the views.
         spec: the ranges.
         rng: the generator (drawn in a fixed order: same seed, same lights).
+        up: (3,) the model frame's up axis (``data.up_axis``), where the overhead light is.
 
     Returns:
         (N, 7) light rows, columns :data:`LIGHT_COLUMNS`.
@@ -107,7 +110,7 @@ def sample_lights(rotations: np.ndarray, spec: LightSpec, rng: np.random.Generat
     n = len(rotations)
     towards_camera = np.tile([0.0, 0.0, -1.0], (n, 1))  # from the object to the camera, camera frame
     head = _tilted(towards_camera, spec.headlight_tilt, rng)
-    up = rotations[:, :, 2]  # the object's +z in the camera frame (R @ e_z)
+    up = rotations @ np.asarray(up, np.float64)  # the object's up axis in the camera frame
     over = _tilted(up / np.linalg.norm(up, axis=1, keepdims=True), spec.max_tilt, rng)
     use_head = rng.uniform(size=n) < spec.p_headlight
     direction = np.where(use_head[:, None], head, over)

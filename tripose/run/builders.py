@@ -44,7 +44,7 @@ def build_datamodule(cfg: DictConfig) -> TriposeDataModule:
         sampling = replace(sampling, p_scene=float(cfg.scenes.p))
     return TriposeDataModule(
         objects=objects,
-        views=ViewSpec(**cfg.views),
+        views=ViewSpec(**cfg.views, up_axis=str(d.get("up_axis", "z"))),  # the datasets' frames are z-up
         patch=patch_spec(cfg, fmt),
         val=EvalSpec(per_object=d.val_per_object, seed=d.test_seed + 500, distance_jitter=d.distance_jitter),
         test=EvalSpec(per_object=d.test_per_object, seed=d.test_seed, distance_jitter=d.distance_jitter),
