@@ -49,4 +49,4 @@ gpu-wheels: setup
 	  $$($(BIN)/python -m pip list --format=freeze 2>/dev/null | grep -i -E '^(kornia|kornia.rs|trimesh)==')
 
 clean:
-	rm -rf $(VENV) outputs .cache
+	rm -rf $(VENV) outputs .cache  # .cache: where caches went before ~/.cache/tripose
