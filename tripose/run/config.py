@@ -51,7 +51,16 @@ def _hydra_subdir(resume: str | None) -> str:
     return ".hydra/resumed" if resume else ".hydra"
 
 
+def user_cache_dir() -> str:
+    """``paths.cache_dir``'s default: the user's cache folder (``$XDG_CACHE_HOME/tripose``, else
+    ``~/.cache/tripose``), so that every command finds the same renders from any working folder,
+    and none writes into a read-only one."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "tripose")
+
+
 # Registered on import by every entry point that composes conf/train.yaml under @hydra.main.
+OmegaConf.register_new_resolver("tripose.user_cache", user_cache_dir, replace=True)
 OmegaConf.register_new_resolver("tripose.run_dir_or", _run_dir_or, replace=True)
 OmegaConf.register_new_resolver("tripose.hydra_subdir", _hydra_subdir, replace=True)
 
