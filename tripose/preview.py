@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 from tripose.analysis.patch_grids import triplet_grid
 from tripose.data.atomic import atomic_path
 from tripose.run.config import validate
+from tripose.run.errors import RunFolderGuard, hydra_multirun, hydra_raises, one_line_errors, take_verbose_flag
 
 
 def write_png_atomic(path: Path, rgb: np.ndarray) -> None:
@@ -47,12 +48,24 @@ def run(cfg: DictConfig, batches: int = 3, count: int = 8) -> list[Path]:
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
-    run(cfg, cfg.get("preview_batches", 3), cfg.get("preview_count", 8))
+    # As tripose.train's: one line inside the task, and a failed preview's folder does not stay.
+    guard = RunFolderGuard(cfg.paths.output_dir, new=not cfg.get("resume"))
+    with one_line_errors("tripose.preview", on_failure=guard.settle, keep_exceptions=hydra_multirun()):
+        run(cfg, cfg.get("preview_batches", 3), cfg.get("preview_count", 8))
 
 
 def cli() -> None:
-    """The ``tripose-preview`` console script (and ``python -m tripose.preview``)."""
-    main()
+    """The ``tripose-preview`` console script (and ``python -m tripose.preview``); ``--verbose``
+    keeps tracebacks."""
+    import sys
+
+    from tripose.run.overrides import exit_on_bad_overrides
+
+    take_verbose_flag()
+    with one_line_errors("tripose.preview"):
+        exit_on_bad_overrides(sys.argv[1:], "tripose.preview")
+        with hydra_raises("tripose.preview"):
+            main()
 
 
 if __name__ == "__main__":

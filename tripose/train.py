@@ -15,6 +15,7 @@ from tripose.lit.callbacks import log_run_hparams
 from tripose.metrics.intervals import rate_intervals
 from tripose.run.builders import build_datamodule, build_module, build_trainer
 from tripose.run.config import validate
+from tripose.run.errors import RunFolderGuard, clear_failed, hydra_multirun, hydra_raises, one_line_errors, take_verbose_flag
 from tripose.run.folders import RunDirError, find_checkpoint
 from tripose.run.members import ensemble_figures, train_members
 from tripose.run.outputs import format_table, summary_line, write_descriptors
@@ -61,6 +62,8 @@ def run(cfg: DictConfig) -> dict[str, float | list[float]]:
     # weights_only: a checkpoint holds tensors and plain values; unpickling code from one is refused.
     trainer.fit(module, datamodule=dm, ckpt_path=cfg.ckpt_path, weights_only=True)
     t_fit = time.perf_counter() - t1
+    if trainer.is_global_zero:
+        clear_failed(out_dir)  # a resumed run's training has now finished; a failure after this marks it again
     best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
     # Tensors only from the checkpoint: hyperparameters are plain values (nn.Modules are ignored).
     use_best = bool(cfg.test_best and best)
@@ -97,18 +100,26 @@ def run(cfg: DictConfig) -> dict[str, float | list[float]]:
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
-    metrics = run(cfg)
+    # Inside the task: Hydra prints a traceback for what the task raises, but lets an exit pass.
+    # A failed new run's folder goes if it holds no checkpoint, else it is marked FAILED.
+    guard = RunFolderGuard(cfg.paths.output_dir, new=not cfg.get("resume"))
+    with one_line_errors("tripose.train", on_failure=guard.settle, keep_exceptions=hydra_multirun()):
+        metrics = run(cfg)
     return metrics.get("test/acc_20_all")
 
 
 def cli() -> None:
-    """The ``tripose-train`` console script (and ``python -m tripose.train``)."""
+    """The ``tripose-train`` console script (and ``python -m tripose.train``); ``--verbose`` keeps
+    tracebacks (:mod:`tripose.run.errors`)."""
     import sys
 
     from tripose.run.overrides import exit_on_bad_overrides
 
-    exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key: the nearest one, before Hydra starts
-    main()
+    take_verbose_flag()
+    with one_line_errors("tripose.train"):
+        exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key or a wrong type, before Hydra starts
+        with hydra_raises("tripose.train"):  # what fails outside the task (an unwritable output folder) reaches one_line_errors
+            main()
 
 
 if __name__ == "__main__":

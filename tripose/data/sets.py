@@ -303,8 +303,10 @@ def build_real(objects, patch: PatchSpec, cache_dir: str) -> tuple[dict[str, np.
 
 
 def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bool] | None = None) -> str:
-    """A table of samples per set and per object."""
-    head = f"{'set':<6} {'total':>6}  " + " ".join(f"{n[:10]:>10}" for n in names)
+    """A table of samples per set and per object; each object's column is as wide as its whole
+    name (at least 10), so that long names line up with their counts instead of being cut."""
+    widths = [max(10, len(str(n))) for n in names]
+    head = f"{'set':<6} {'total':>6}  " + " ".join(f"{n:>{w}}" for n, w in zip(names, widths))
     rows = [head]
     for k, s in sets.items():
         src = "" if hits is None else ("  (cache)" if hits.get(k) else "  (built)")
@@ -314,5 +316,5 @@ def summary(sets: dict[str, SampleSet], names: Sequence[str], hits: dict[str, bo
         n_scene = int(s.scene.sum())
         if n_scene:
             src += f"  {n_scene} scene crops" + ("  (cache)" if hits and hits.get("scenes") else "")
-        rows.append(f"{k:<6} {len(s):>6}  " + " ".join(f"{c:>10}" for c in s.counts(len(names))) + src)
+        rows.append(f"{k:<6} {len(s):>6}  " + " ".join(f"{c:>{w}}" for c, w in zip(s.counts(len(names)), widths)) + src)
     return "\n".join(rows)

@@ -85,8 +85,65 @@ def render_workers(value: object) -> int:
     return value
 
 
+_REQUIRED = object()
+
+
+def _select(cfg: DictConfig, key: str, default: object = _REQUIRED) -> object:
+    value = OmegaConf.select(cfg, key, default=_REQUIRED)
+    if value is _REQUIRED:
+        if default is _REQUIRED:
+            raise ConfigError(f"the config has no {key}")
+        return default
+    return value
+
+
+def _integer(cfg: DictConfig, key: str, lo: int | None = None, *, null: bool = False,
+             default: object = _REQUIRED) -> int | None:
+    """The integer at ``key`` (``default`` where the key is absent), checked before it is compared:
+    a float, a string or a bool is refused (a config made in Python is not type-checked on the
+    command line, and ``"2" < 1`` is a TypeError that names nothing).
+
+    Args:
+        lo: the least value allowed (``{key} must be >= {lo}, got {value}``).
+        null: whether None (null) passes, returned as it is.
+
+    Raises:
+        ConfigError: naming the key.
+    """
+    value = _select(cfg, key, default)
+    if value is None and null:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int):
+        want = "an integer" + (f" >= {lo}" if lo is not None else "") + (" or null" if null else "")
+        raise ConfigError(f"{key} must be {want}, got {value!r}")
+    if lo is not None and value < lo:
+        raise ConfigError(f"{key} must be >= {lo}, got {value}")
+    return value
+
+
+def _number(cfg: DictConfig, key: str, *, null: bool = False, default: object = _REQUIRED) -> float | None:
+    """The number (an integer or a float, not a bool) at ``key``, for the range check that
+    follows; None passes where ``null``.
+
+    Raises:
+        ConfigError: naming the key, e.g. ``patch.cube must be a number, got 'big'``.
+    """
+    value = _select(cfg, key, default)
+    if value is None and null:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{key} must be a number{' or null' if null else ''}, got {value!r}")
+    return value
+
+
+#: numpy's (and so Lightning's seed_everything's) seed range; members train with seed + i.
+SEED_RANGE = (0, 2**32 - 1)
+
+
 def validate(cfg: DictConfig) -> None:
-    """Checks the values that would otherwise fail late (after rendering) or silently.
+    """Checks the values that would otherwise fail late (after rendering) or silently; numbers
+    are checked to be numbers first (:func:`_integer`, :func:`_number`), so that a config made in
+    Python with a string or a float where an integer belongs fails here, naming the key.
 
     Raises:
         ConfigError: naming the offending key.
@@ -97,24 +154,24 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(str(e)) from None
     if cfg.patch.get("rgb_norm", "patch") not in RGB_NORMS:
         raise ConfigError(f"patch.rgb_norm must be one of {list(RGB_NORMS)}, got {cfg.patch.rgb_norm!r}")
-    if not 0 <= cfg.augment.inplane_deg <= 180:
+    if not 0 <= _number(cfg, "augment.inplane_deg") <= 180:
         raise ConfigError(f"augment.inplane_deg must be in [0, 180] degrees, got {cfg.augment.inplane_deg}")
-    size = cfg.patch.size
-    if not isinstance(size, int) or conv_out_side(size) < 1:
+    size = _integer(cfg, "patch.size")
+    if conv_out_side(size) < 1:
         raise ConfigError(f"patch.size={size} is too small for the network (needs an integer >= 20)")
-    if not cfg.patch.cube > 0:
+    if not _number(cfg, "patch.cube") > 0:
         raise ConfigError(f"patch.cube must be > 0 metres, got {cfg.patch.cube}")
     try:
         check_crop(cfg.data.get("crop", "auto"), allow_auto=True)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    if not cfg.patch.get("box_scale", 1.2) >= 1:
+    if not _number(cfg, "patch.box_scale", default=1.2) >= 1:
         raise ConfigError(f"patch.box_scale must be >= 1 (the window holds the box), got {cfg.patch.box_scale}")
-    if cfg.patch.render_scale < 1:
-        raise ConfigError(f"patch.render_scale must be >= 1, got {cfg.patch.render_scale}")
-    if cfg.model.descriptor_dim < 1:
-        raise ConfigError(f"model.descriptor_dim must be >= 1, got {cfg.model.descriptor_dim}")
+    _integer(cfg, "patch.render_scale", lo=1)
+    _integer(cfg, "model.descriptor_dim", lo=1)
     kind = cfg.loss.kind
+    _number(cfg, "loss.margin")
+    _number(cfg, "loss.margin_scale")
     if kind not in ("static", "dynamic"):
         raise ConfigError(f"loss.kind must be 'static' or 'dynamic', got {kind!r}")
     if kind == "dynamic" and not cfg.loss.margin > math.pi:
@@ -123,12 +180,13 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"loss.margin must be > 0, got {cfg.loss.margin}")
     if not cfg.loss.margin_scale > 0:
         raise ConfigError(f"loss.margin_scale must be > 0, got {cfg.loss.margin_scale}")
-    if "num_objects" in cfg.data and cfg.data.num_objects < 1:
-        raise ConfigError(f"data.num_objects must be >= 1, got {cfg.data.num_objects}")
+    if "num_objects" in cfg.data:
+        _integer(cfg, "data.num_objects", lo=1)
+    # One batch row is a whole triplet (anchor, puller, pusher: tripose.data.triplets), so a batch
+    # of 1 trains; 0 does not.
     for key in ("batch_size", "steps_per_epoch", "val_per_object", "test_per_object"):
-        if cfg.data[key] < 1:
-            raise ConfigError(f"data.{key} must be >= 1, got {cfg.data[key]}")
-    frac = cfg.data.get("real_train_fraction", 0.5)
+        _integer(cfg, f"data.{key}", lo=1)
+    frac = _number(cfg, "data.real_train_fraction", default=0.5)
     if not 0 <= frac <= 1:
         raise ConfigError(f"data.real_train_fraction must be in [0, 1], got {frac}")
     protocol = cfg.data.get("protocol", "paper")
@@ -142,24 +200,36 @@ def validate(cfg: DictConfig) -> None:
     if cfg.data.get("train_split") and cfg.data.get("train_split") == cfg.data.get("split"):
         raise ConfigError(f"data.train_split={cfg.data.train_split} is the test split itself (data.split)")
     for key in ("p_real_background", "p_real_swap"):
-        p = cfg.data.get(key, 0.0)
+        p = _number(cfg, f"data.{key}", default=0.0)
         if not 0 <= p <= 1:
             raise ConfigError(f"data.{key} must be in [0, 1], got {p}")
-    p_real = cfg.data.get("p_real")
+    p_real = _number(cfg, "data.p_real", null=True, default=None)
     if p_real is not None and not 0 <= p_real <= 1:
         raise ConfigError(f"data.p_real must be in [0, 1] or null, got {p_real}")
-    if not 0 <= cfg.data.p_same_object <= 1:
+    if not 0 <= _number(cfg, "data.p_same_object") <= 1:
         raise ConfigError(f"data.p_same_object must be in [0, 1], got {cfg.data.p_same_object}")
     validate_scenes(cfg)
     v = cfg.views
+    _integer(cfg, "views.db_level")
+    _integer(cfg, "views.train_level")
+    for key in ("inplane_step", "inplane_max", "distance"):
+        _number(cfg, f"views.{key}")
     if v.db_level < 0 or v.train_level < 0:
         raise ConfigError("views.db_level and views.train_level must be >= 0")
     if not v.inplane_step > 0 or v.inplane_max < 0:
         raise ConfigError("views.inplane_step must be > 0 and views.inplane_max >= 0")
     if not v.distance > cfg.patch.cube / 2:
         raise ConfigError(f"views.distance={v.distance} must exceed half of patch.cube={cfg.patch.cube}")
-    if cfg.trainer.max_epochs is not None and cfg.trainer.max_epochs < 1:
-        raise ConfigError(f"trainer.max_epochs must be >= 1, got {cfg.trainer.max_epochs}")
+    _integer(cfg, "trainer.max_epochs", lo=1, null=True)
+    seed = _integer(cfg, "seed")
+    if not SEED_RANGE[0] <= seed <= SEED_RANGE[1]:
+        raise ConfigError(f"seed must be an integer in [{SEED_RANGE[0]}, {SEED_RANGE[1]}] (numpy's seeds), got {seed}")
+    if "lr" in (cfg.get("optimizer") or {}):
+        lr = _number(cfg, "optimizer.lr")
+        if not lr > 0:
+            raise ConfigError(f"optimizer.lr must be > 0, got {lr}")
+    if "weight_decay" in (cfg.get("optimizer") or {}) and not _number(cfg, "optimizer.weight_decay") >= 0:
+        raise ConfigError(f"optimizer.weight_decay must be >= 0, got {cfg.optimizer.weight_decay}")
     render_workers(cfg.get("render_workers", 1))
     members = cfg.get("members", 1)
     if isinstance(members, bool) or not isinstance(members, int) or members < 1:
@@ -176,6 +246,8 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"early_stop_patience must be an integer >= 1 or null (off), got {patience!r}")
     if patience is not None and not (cfg.get("callbacks") or {}).get("model_checkpoint", {}).get("monitor"):
         raise ConfigError("early_stop_patience watches callbacks.model_checkpoint.monitor, which is not set")
+    if cfg.get("retrieval") is not None:  # its other keys: validate_retrieval, shared with tripose.evaluate
+        _integer(cfg, "retrieval.k", lo=1)
     validate_retrieval(cfg)
 
 

@@ -22,7 +22,6 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from torch import nn
 
 from tripose.conf import CONF_DIR
-from tripose.run.config import ConfigError
 from tripose.run.overrides import check_overrides, merge_overrides, override_key
 
 
@@ -70,19 +69,20 @@ def open_run(own: dict[str, str], overrides: list[str], subdir: str) -> tuple[Pa
 
 def run_cli(main, prog: str, own_keys: Sequence[str], usage: str = "") -> None:
     """Runs a run command's ``main()`` as ``python -m``: a mistyped override gets the nearest key
-    (the run's own overrides make its data group's keys valid), and bad input exits with one line
-    naming it, no traceback."""
+    (the run's own overrides make its data group's keys valid), and any error exits with one line
+    naming it, no traceback (``--verbose`` keeps it: :mod:`tripose.run.errors`)."""
     import logging
 
+    from tripose.run.errors import one_line_errors, take_verbose_flag
+
+    take_verbose_flag()  # before the arguments are split: --verbose is no key=value
     if not logging.getLogger().handlers:  # what the command reports, on stdout (Hydra does this for a training)
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
-    try:
+    with one_line_errors(prog):
         own, overrides = parse_run_args(sys.argv[1:], own_keys, prog, usage)
         if overrides:
             check_overrides(overrides, base=read_overrides(own["run_dir"]), also=tuple(own_keys))
         main()
-    except (RunDirError, ConfigError, ValueError, FileNotFoundError) as e:
-        raise SystemExit(f"{prog}: {e}") from None
 
 
 def read_overrides(run_dir: str | Path) -> list[str]:
@@ -195,7 +195,16 @@ def cpu_bf16(cfg: DictConfig) -> bool:
 
 def find_checkpoint(run_dir: str | Path, which: str = "best") -> Path:
     """``best`` (the monitored metric's best, as the checkpoint callback recorded it), ``last``,
-    or a path to a ``.ckpt`` file."""
+    or a path to a ``.ckpt`` file. A run that did not finish (its ``FAILED`` marker) warns,
+    naming the reason and the checkpoint's epoch (:func:`tripose.run.errors.warn_if_failed`)."""
+    from tripose.run.errors import warn_if_failed
+
+    path = _find_checkpoint(run_dir, which)
+    warn_if_failed(run_dir, path)
+    return path
+
+
+def _find_checkpoint(run_dir: str | Path, which: str) -> Path:
     if not Path(run_dir).is_dir():
         raise RunDirError(f"run_dir {run_dir} does not exist")
     ckpts = Path(run_dir) / "checkpoints"

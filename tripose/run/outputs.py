@@ -23,18 +23,20 @@ def write_descriptors(path: Path, ev: dict, names: list[str]) -> None:
 
 
 def format_table(metrics: dict[str, float], names: list[str], prefix: str = "test") -> str:
-    """Per-object and overall classification / angular accuracy table."""
+    """Per-object and overall classification / angular accuracy table; the name column is as
+    wide as the longest name (at least 12), so every row's figures stand in the same columns."""
     cols = ["classification", "acc_10", "acc_20", "acc_40", "mean_angle_err", "n"]
     if f"{prefix}/acc_20_sym" in metrics:  # symmetric objects: errors up to their symmetries too
         cols[-1:-1] = ["acc_20_sym", "mean_angle_err_sym"]
-    head = f"{'object':<12}" + "".join(f"{c:>20}" for c in cols)
+    w = max([12, *(len(str(n)) + 2 for n in names)])
+    head = f"{'object':<{w}}" + "".join(f"{c:>20}" for c in cols)
     rows = [head, "-" * len(head)]
     for label, p in [(n, f"{prefix}/obj_{n}") for n in names] + [("all", prefix)]:
         vals = []
         for c in cols:
             v = metrics.get(f"{p}/{c}", math.nan)
             vals.append(f"{int(v):>20d}" if c == "n" and not math.isnan(v) else f"{v:>20.3f}")
-        rows.append(f"{label:<12}" + "".join(vals))
+        rows.append(f"{label:<{w}}" + "".join(vals))
     return "\n".join(rows)
 
 

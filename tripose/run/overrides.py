@@ -6,6 +6,10 @@ with the command line's group choices only (``data=linemod``, ``+experiment=demo
 a sweep's options and each other one in turn), then looks up every plain ``key=value`` override
 in it and names the nearest existing key (:func:`difflib.get_close_matches`) of an unknown one.
 
+The value of each such override is then checked against the type of the key's default
+(:func:`check_value_type`): ``data.batch_size=10.5`` is refused here, naming the key and its
+default, rather than inside torch after the sets have rendered.
+
 Left alone, for Hydra to handle: additions (``+new.key=1``, ``++key=1``), deletions (``~key``),
 ``hydra.*`` / ``hydra/...`` overrides, flags such as ``-m`` and ``--cfg job``, and anything
 Hydra itself refuses to parse or compose (it reports those better than a guess would).
@@ -24,7 +28,8 @@ from tripose.run.config import ConfigError
 def check_overrides(
     args: Sequence[str], config_name: str = "train", base: Sequence[str] = (), also: Sequence[str] = ()
 ) -> None:
-    """Raises on a command-line override of a config key or group option that does not exist.
+    """Raises on a command-line override of a config key or group option that does not exist, or
+    of a value of another type than the key's default (:func:`check_value_type`).
 
     Args:
         args: the command line after the program, e.g. ``sys.argv[1:]`` of ``python -m
@@ -36,7 +41,8 @@ def check_overrides(
             as suggestions only.
 
     Raises:
-        ConfigError: e.g. ``unknown config key 'data.batchsize' (did you mean 'data.batch_size'?)``.
+        ConfigError: e.g. ``unknown config key 'data.batchsize' (did you mean 'data.batch_size'?)``,
+            ``data.batch_size must be an integer (default 100), got 10.5``.
     """
     from hydra._internal.utils import get_args_parser
     from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -77,12 +83,14 @@ def check_overrides(
         group = o.key_or_group + (f"@{o.package}" if o.package else "")
         choices.append((f"{prefix}{group}", options))
 
-    keys: set[str] = set()
+    defaults: dict[str, object] = {}
     for variant in _variants(choices):
         try:
-            keys |= _composed_keys(config_name, variant)
+            # A key under several options keeps the first option's default (the one run first).
+            defaults = {**_composed_defaults(config_name, variant), **defaults}
         except HydraException:
             return  # Hydra reports a composition error itself, with its context
+    keys = set(defaults)
     for o in mine:
         if o.is_add() or o.is_force_add():
             parts = o.key_or_group.split(".")
@@ -95,6 +103,8 @@ def check_overrides(
             near = difflib.get_close_matches(key, sorted(keys | set(also)), n=1, cutoff=0.6)
             hint = f"did you mean {near[0]!r}?" if near else f"to add a new key, write +{key}=..."
             raise ConfigError(f"unknown config key {key!r} ({hint})")
+        for value in _values(o):
+            check_value_type(key, value, defaults.get(key))  # a key added by +key=... has none
 
 
 def exit_on_bad_overrides(args: Sequence[str], prog: str, config_name: str = "train", **kwargs) -> None:
@@ -146,8 +156,60 @@ def _variants(choices: list[tuple[str, list[str]]]) -> Iterator[list[str]]:
             yield [*first[:i], f"{g}={opt}", *first[i + 1:]]
 
 
-def _composed_keys(config_name: str, overrides: list[str]) -> set[str]:
-    """Every dotted key of the composed config (without ``hydra``), unresolved."""
+#: Keys whose default is an integer but which take a string too: ``render_workers: auto`` (one
+#: process per core; the presets that pin it write 2) and Lightning's ``trainer.devices`` (``auto``,
+#: ``"0,1"`` or a list of device ids). Their values are checked later: :func:`tripose.run.config.validate`
+#: and Lightning.
+NOT_TYPE_CHECKED = ("render_workers", "trainer.devices")
+
+
+def _values(o) -> list:
+    """The values a ``key=value`` override gives: one, or each option of a sweep (``10,20``,
+    ``range(0,3)``); none for what Hydra's sweepers draw themselves (``interval(0,1)``)."""
+    from hydra.core.override_parser.types import IntervalSweep
+
+    v = o.value()
+    if isinstance(v, IntervalSweep):
+        return []
+    return list(o.sweep_iterator()) if o.is_sweep_override() else [v]
+
+
+def _show(value: object) -> str:
+    """A value as it would be written on the command line: ``10.5``, ``true``, ``'two'``, ``[1, 2]``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value) if isinstance(value, str) else str(value)
+
+
+def check_value_type(key: str, value: object, default: object) -> None:
+    """Refuses a command-line ``value`` of another type than ``key``'s ``default``: an integer
+    key takes integers only (not ``10.5``, nor ``10.0``: write ``10``), a float key integers or
+    floats, a boolean key ``true``/``false``; none of them a string or a list. ``null`` passes
+    anywhere (the config's own checks decide), and so does anything for a key whose default is a
+    string, a list, a mapping, null or an interpolation, or which is in :data:`NOT_TYPE_CHECKED`.
+
+    Raises:
+        ConfigError: e.g. ``data.batch_size must be an integer (default 100), got 10.5``.
+    """
+    if value is None or key in NOT_TYPE_CHECKED or (isinstance(value, str) and value.startswith("${")):
+        return  # null, or an interpolation of another key (resolved, and checked, later)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false (default {_show(default)}), got {_show(value)}")
+    elif isinstance(default, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return
+        whole = isinstance(value, float) and value.is_integer()
+        hint = f": write {int(value)}" if whole else ""
+        raise ConfigError(f"{key} must be an integer (default {default}), got {_show(value)}{hint}")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number (default {default:g}), got {_show(value)}")
+
+
+def _composed_defaults(config_name: str, overrides: list[str]) -> dict[str, object]:
+    """Every dotted key of the composed config (without ``hydra``) and its value, unresolved
+    (an interpolation stays its ``${...}`` string; a list or a mapping is its container)."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
@@ -157,13 +219,13 @@ def _composed_keys(config_name: str, overrides: list[str]) -> set[str]:
             cfg = compose(config_name=config_name, overrides=overrides)
     finally:
         GlobalHydra.instance().clear()
-    out: set[str] = set()
+    out: dict[str, object] = {}
 
     def walk(node, prefix: str) -> None:
         items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
         for k, v in items:
             key = f"{prefix}{k}"
-            out.add(key)
+            out[key] = v
             walk(v, key + ".")
 
     walk(OmegaConf.to_container(cfg, resolve=False), "")

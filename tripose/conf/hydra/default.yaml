@@ -19,5 +19,8 @@ help:
       tripose-train -m +experiment=test_b
       tripose-preview data=linemod data.root=/data/bop/lmo
     Data: data.root, or the environment's TRIPOSE_DATA (the presets' data folder); caches: TRIPOSE_CACHE.
+    The config below has the default data group's keys (data=toy); to see another data group's own keys, choose it:
+      tripose-train data=meshes --help      tripose-train data=linemod --help
+    An error ends the command in one line; --verbose (or HYDRA_FULL_ERROR=1) shows its traceback.
   footer: |
     Every config group's options are listed above and the composed config below; docs/config-keys.md explains the keys.
