@@ -353,3 +353,31 @@ def test_long_object_names_keep_their_columns_in_the_figures_table():
     assert len({len(r) for r in rows}) == 1
     first = rows[0].index("classification") + len("classification")
     assert all(r[:first].endswith("0.500") for r in rows[2:])  # the figures in the header's columns
+
+
+# --- own objects: a home folder typed as ~, the view range's keys --------------------------------
+def test_a_home_folder_in_a_value_is_expanded(tmp_path):
+    from tripose.run.overrides import expand_home
+
+    home = os.path.expanduser("~")
+    args = ["data.root=~/cad", "run_dir=~", "~data.crop", "data.root=a~b", "-m"]
+    assert expand_home(args) == [f"data.root={home}/cad", f"run_dir={home}", "~data.crop", "data.root=a~b", "-m"]
+    # The README's old example, data.root=~/cad, as a shell passes it (the ~ unexpanded): Hydra's
+    # lexer refused it; now the folder is the user's.
+    env = {**os.environ, "HOME": str(tmp_path)}
+    res = subprocess.run([sys.executable, "-m", "tripose.train", "data=meshes", "data.root=~/cad", "--cfg", "job"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert res.returncode == 0, res.stderr
+    assert f"root: {tmp_path}/cad" in res.stdout
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["views.hemisphere=lower"], r"views.hemisphere must be one of \['upper', 'full'\]"),
+    (["data=meshes", "data.up_axis=w"], r"data.up_axis must be one of \['z', '-z', 'y', '-y', 'x', '-x'\]"),
+    (["data=meshes", "data.up_axis=y", "scenes=cluttered"],
+     "scenes=cluttered stands objects on a table by their \\+z, but data.up_axis=y"),
+    (["data=meshes", "data.units_check=maybe"], "data.units_check must be true or false, got 'maybe'"),
+])
+def test_bad_view_range_keys_name_the_key(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(compose(overrides))

@@ -59,9 +59,10 @@ def cli() -> None:
     keeps tracebacks."""
     import sys
 
-    from tripose.run.overrides import exit_on_bad_overrides
+    from tripose.run.overrides import exit_on_bad_overrides, expand_home
 
     take_verbose_flag()
+    expand_home(sys.argv)  # data.root=~/cad: the shell leaves that ~ to us
     with one_line_errors("tripose.preview"):
         exit_on_bad_overrides(sys.argv[1:], "tripose.preview")
         with hydra_raises("tripose.preview"):

@@ -113,9 +113,10 @@ def cli() -> None:
     tracebacks (:mod:`tripose.run.errors`)."""
     import sys
 
-    from tripose.run.overrides import exit_on_bad_overrides
+    from tripose.run.overrides import exit_on_bad_overrides, expand_home
 
     take_verbose_flag()
+    expand_home(sys.argv)  # data.root=~/cad: the shell leaves that ~ to us
     with one_line_errors("tripose.train"):
         exit_on_bad_overrides(sys.argv[1:], "tripose.train")  # a mistyped key or a wrong type, before Hydra starts
         with hydra_raises("tripose.train"):  # what fails outside the task (an unwritable output folder) reaches one_line_errors

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -65,6 +66,9 @@ def _share_cores(workers: int) -> None:
     rasteriser thread per core, and ``workers`` contexts on as many cores then fight for them
     (on a 2-core VM the LM-O templates took 73 s in two workers with 2 threads each, 62 s with 1)."""
     os.environ.setdefault("LP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // workers)))
+    # Ctrl-C reaches every process of the terminal's group: the parent ends the pool and says
+    # "interrupted" in one line; a worker's own KeyboardInterrupt would print a traceback each.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _init(meshes: Sequence[trimesh.Trimesh], side: int, workers: int) -> None:

@@ -209,6 +209,7 @@ def validate(cfg: DictConfig) -> None:
     if not 0 <= _number(cfg, "data.p_same_object") <= 1:
         raise ConfigError(f"data.p_same_object must be in [0, 1], got {cfg.data.p_same_object}")
     validate_scenes(cfg)
+    validate_views(cfg)
     v = cfg.views
     _integer(cfg, "views.db_level")
     _integer(cfg, "views.train_level")
@@ -292,6 +293,24 @@ def validate_real_protocol(cfg: DictConfig) -> None:
                               f"data.crop={d.get('crop', 'auto')} cuts real crops around the GT centre and has no "
                               "box (the gate would read the GT silhouette): use data.crop=box, or "
                               "retrieval.aspect_tol=null")
+
+
+def validate_views(cfg: DictConfig) -> None:
+    """Checks the view range (``views.hemisphere``, ``data.up_axis``) and ``data.units_check``."""
+    from tripose.geometry.sampling import check_view_range
+
+    up = cfg.data.get("up_axis", "z")
+    try:
+        check_view_range(cfg.views.get("hemisphere", "upper"), up)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    if up != "z" and (cfg.get("scenes") or {}).get("per_object", 0):
+        # The scene layouts stand every object on the table by its +z (tripose.data.scene_layout).
+        raise ConfigError(f"scenes=cluttered stands objects on a table by their +z, but data.up_axis={up}: "
+                          "use scenes=none, or a model file that is z-up")
+    check = cfg.data.get("units_check", True)
+    if not isinstance(check, bool):
+        raise ConfigError(f"data.units_check must be true or false, got {check!r}")
 
 
 def validate_scenes(cfg: DictConfig) -> None:

@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from torch import nn
 
 from tripose.conf import CONF_DIR
-from tripose.run.overrides import check_overrides, merge_overrides, override_key
+from tripose.run.overrides import check_overrides, expand_home, merge_overrides, override_key
 
 
 class RunDirError(ValueError):
@@ -76,6 +76,7 @@ def run_cli(main, prog: str, own_keys: Sequence[str], usage: str = "") -> None:
     from tripose.run.errors import one_line_errors, take_verbose_flag
 
     take_verbose_flag()  # before the arguments are split: --verbose is no key=value
+    expand_home(sys.argv)  # run_dir=~/runs/x: the shell leaves that ~ to us
     if not logging.getLogger().handlers:  # what the command reports, on stdout (Hydra does this for a training)
         logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
     with one_line_errors(prog):

@@ -107,6 +107,25 @@ def check_overrides(
             check_value_type(key, value, defaults.get(key))  # a key added by +key=... has none
 
 
+def expand_home(argv: list[str]) -> list[str]:
+    """``key=~/folder`` arguments with the home folder written out, in place (and returned).
+
+    A shell expands ``~`` only at a word's start or in a variable assignment, and
+    ``data.root=~/cad`` is neither, so it reaches Hydra as typed, whose lexer refuses ``~`` there.
+    Values ``~`` and ``~/...`` (or ``~user/...``) are expanded; ``~key`` (Hydra's deletion) and
+    a ``~`` inside a value are left as they are.
+    """
+    import os
+
+    for i, a in enumerate(argv):
+        key, eq, value = a.partition("=")
+        if eq and key and not key.startswith("~") and (value == "~" or value.startswith("~")):
+            expanded = os.path.expanduser(value)
+            if expanded != value:
+                argv[i] = f"{key}={expanded}"
+    return argv
+
+
 def exit_on_bad_overrides(args: Sequence[str], prog: str, config_name: str = "train", **kwargs) -> None:
     """:func:`check_overrides` for an entry point's ``__main__``: one line on stderr, exit status 1."""
     try:
