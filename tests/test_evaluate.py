@@ -308,8 +308,10 @@ def test_export_bop_writes_full_6d_poses_from_gt_boxes(tmp_path, channels):
         for g, gi in zip(scene_gt[str(f)], info[str(f)]):
             dets.append({"scene_id": 1, "image_id": f, "category_id": g["obj_id"], "bbox": gi["bbox_visib"], "score": 0.9})
             dets.append({"scene_id": 1, "image_id": f, "category_id": g["obj_id"], "bbox": [5, 5, 40, 40], "score": 0.1})
+    # And one box almost wholly off the image, which the Predictor refuses: it costs its own row only.
+    off = {**dets[0], "bbox": [-300, 5, 310, 40], "score": 0.05}
     path = tmp_path / "dets.json"
-    path.write_text(json.dumps(dets))
+    path.write_text(json.dumps([*dets, off]))
     out = tmp_path / "with_dets"
     d = evaluate_main([f"run_dir={run}", f"paths.cache_dir={tmp_path / 'cache'}", "export=bop", f"detections={path}", f"out={out}"])
     rows = (out / "tripose_bop-test.csv").read_text().splitlines()[1:]

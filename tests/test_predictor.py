@@ -143,7 +143,7 @@ def test_a_box_past_the_border_is_clipped_to_the_image(runs):
     inside = [x, 0.0, w, y + h]
     a, b = q.predict(view.rgb, LINEMOD_K, bbox=past), q.predict(view.rgb, LINEMOD_K, bbox=inside)
     assert a.obj == b.obj and np.allclose(a.quaternion, b.quaternion) and np.allclose(a.t, b.t)
-    assert Predictor._clip_box([-5, 470, 20, 30], 640, 480) == [0.0, 470.0, 15.0, 10.0]
+    assert Predictor._clip_box([-5, 465, 20, 20], 640, 480) == [0.0, 465.0, 15.0, 15.0]  # 56% inside
 
 
 def test_an_ensemble_predictor_runs_every_network(runs):
@@ -310,3 +310,275 @@ def test_cli_takes_an_images_boxes_from_a_detections_file(runs, tmp_path):
     for extra, message in cases:
         bad = subprocess.run([*cmd, *extra], cwd=ROOT, capture_output=True, text=True, timeout=600)
         assert bad.returncode != 0 and re.search(message, bad.stderr) and "Traceback" not in bad.stderr, bad.stderr
+
+
+# --- silent wrong answers made loud: units, images, boxes, unused depth, K's forms --------------
+def _colour_cli(runs, tmp_path, image=None):
+    """The colour run's scene written as an 8-bit RGB PNG (or ``image``, BGR or BGRA as cv2 writes
+    it), and ``tripose.predict.main`` arguments for it with ``bbox``; also the Predictor, the scene."""
+    _, rgb, cache = runs
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, _, _, _ = _scene(p, 3)
+    cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR) if image is None else image)
+    K = LINEMOD_K
+    args = [f"run_dir={rgb}", f"image={tmp_path / 'rgb.png'}", f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]", f"bbox={bbox}"]
+    return p, view, bbox, args
+
+
+def test_depth_far_outside_the_training_distances_names_its_unit(runs, tmp_path, capsys):
+    """Depth in millimetres read as metres put the object 553 m away and was accepted: now the
+    median depth in the box (or around the centre pixel) is refused when it lies 5x outside the
+    run's training distances (templates at 0.6 m, views jittered by 10%), with the unit that
+    brings it back; too near is refused as consistently, from the cube's near half."""
+    from tripose.predict import main
+
+    rgbd, rgb, cache = runs
+    p = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    assert p.distances == pytest.approx((0.54, 0.66), abs=1e-3)
+    view, bbox, _, _, _ = _scene(p, 3)
+    span = r"far outside the run's training distances \(0\.54-0\.66 m\): "
+    box = re.escape(str(bbox))
+    with pytest.raises(ValueError, match=rf"^depth median 5\d\d m in bbox {box}: {span}is the depth in millimetres\? "
+                                         r"give depth_scale=0\.001 \(CLI\) or depth in metres \(API\)$"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth * 1000)
+    u, v = bbox[0] + bbox[2] // 2, bbox[1] + bbox[3] // 2
+    with pytest.raises(ValueError, match=rf"^depth median 5\d\d m around center \({u}, {v}\): {span}is the depth in millimetres"):
+        p.predict(view.rgb, LINEMOD_K, center=[u, v], depth=view.depth * 1000)
+    with pytest.raises(ValueError, match=rf"depth median 5\.\d\de\+03 m in bbox {box}: {span}is the depth in tenths of a "
+                                         r"millimetre\? give depth_scale=0\.0001"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth * 10000)
+    with pytest.raises(ValueError, match=rf"depth median 0\.0005\d+ m in bbox {box}: {span}is the depth divided by 1000 once "
+                                         "too often"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth / 1000)
+    # Near but within 5x: the cube the patch is cut in no longer fits in front of the camera.
+    with pytest.raises(ValueError, match=r"^object centre estimated at z=0\.1\d+ m from the depth: inside the near half of "
+                                         r"the run's 0\.4 m cube \(patch\.cube\), nearer than its patches can frame \(the "
+                                         r"run's training distances: 0\.54-0\.66 m\): is the depth in metres"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth * 0.22)
+    # The CLI: a millimetre PNG with depth_scale=1.
+    cv2.imwrite(str(tmp_path / "rgb.png"), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
+    K = LINEMOD_K
+    args = [f"run_dir={rgbd}", f"image={tmp_path / 'rgb.png'}", f"depth={tmp_path / 'depth.png'}", f"bbox={bbox}",
+            f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]"]
+    with pytest.raises(SystemExit, match=rf"^tripose\.predict: depth median 5\d\d m in bbox {box}: {span}is the depth in "
+                                         r"millimetres\? give depth_scale=0\.001 \(CLI\)"):
+        main([*args, "depth_scale=1"])
+    assert main(args)[0]["t"][2] == pytest.approx(0.6, abs=0.01)  # the default 0.001 reads it right
+
+
+def test_a_box_size_distance_far_outside_the_training_distances_names_the_box_and_K(runs):
+    """Without depth the distance comes from the box's size: a box or K in other units gives an
+    absurd one. A colour run (box crops) and one cut on the centre refuse it alike; a K
+    normalised by the image size is refused by its focal lengths first."""
+    _, rgb, cache = runs
+    q = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    c = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "data.crop=centre"])
+    view, bbox, _, _, _ = _scene(q, 3)
+    tiny = [bbox[0], bbox[1], 2, 2]  # 2 px: a box in other units than this image's pixels
+    span = r"far outside the run's training distances \(0\.54-0\.66 m\): "
+    hint = (r"are the box \[x, y, width, height\] in this image's pixels and K \(fx=572\.411, fy=573\.57\) this image's "
+            r"intrinsics in pixels \(not normalised, not of another resolution\)\?$")
+    with pytest.raises(ValueError, match=rf"^the box \[x, y, w, h\] = {re.escape(str(tiny))} puts the object \d\d\.\d m from "
+                                         rf"the camera: {span}{hint}"):
+        q.predict(view.rgb, LINEMOD_K, bbox=tiny)
+    with pytest.raises(ValueError, match=rf"^object centre estimated at z=\d\d\.\d m from the size of bbox "
+                                         rf"{re.escape(str(tiny))}: {span}{hint}"):
+        c.predict(view.rgb, LINEMOD_K, bbox=tiny)
+    # The whole image as the box: every extent's distance is inside the cube's near half.
+    with pytest.raises(ValueError, match=r"^object centre estimated at z=0\.\d+ m from the size of bbox \[0, 0, 640, 480\]: "
+                                         r"inside the near half of the run's 0\.4 m cube"):
+        c.predict(view.rgb, LINEMOD_K, bbox=[0, 0, 640, 480])
+    normalised = LINEMOD_K / np.array([[640.0], [480.0], [1.0]])
+    with pytest.raises(ValueError, match=r"^K's focal lengths fx=0\.894393, fy=1\.19494 are under 1/20 of the 640x480 "
+                                         r"image's sides \(a field of view over 168 degrees\): is K normalised by the image "
+                                         r"size, or in millimetres\? give it in pixels$"):
+        q.predict(view.rgb, normalised, bbox=bbox)
+
+
+def test_images_that_are_not_rgb_are_refused_or_warned_about(runs, tmp_path, capsys):
+    """The CLI read images as colour, which made a grayscale PNG three equal channels and
+    dropped an alpha channel unsaid: now grayscale is refused, alpha dropped with a warning,
+    16-bit colour read as value / 257 with a warning; the API refuses (H, W) and (H, W, 4)."""
+    from tripose.predict import USAGE, main, read_rgb
+
+    p, view, bbox, args = _colour_cli(runs, tmp_path)
+    bgr = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2BGR)
+    gray = tmp_path / "gray.png"
+    cv2.imwrite(str(gray), cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY))
+    with pytest.raises(SystemExit, match=rf"^tripose\.predict: image {re.escape(str(gray))} has one channel \(grayscale\): "
+                                         "tripose needs the colour RGB image the camera gave$"):
+        main([*args, f"image={gray}"])
+    # RGBA: the alpha dropped, said on stderr; the answer is the RGB file's.
+    plain = main(args)
+    capsys.readouterr()
+    rgba = tmp_path / "rgba.png"
+    cv2.imwrite(str(rgba), np.dstack([bgr, np.full(bgr.shape[:2], 128, np.uint8)]))
+    assert main([*args, f"image={rgba}"]) == plain
+    err = capsys.readouterr().err
+    assert f"tripose.predict: warning: image {rgba} has an alpha channel: it is dropped, and transparent pixels keep their " \
+           "stored colour" in err
+    # 16-bit colour: value / 257, exact for 8-bit values stored as 16 bits; 12-bit data comes out dark.
+    for name, img, dark in (("rgb16.png", bgr.astype(np.uint16) * 257, False), ("rgb12.png", bgr.astype(np.uint16) * 16, True)):
+        cv2.imwrite(str(tmp_path / name), img)
+        got = read_rgb(str(tmp_path / name))
+        err = capsys.readouterr().err
+        assert f"image {tmp_path / name} is 16-bit colour: read as 8-bit by value / 257 (65535 -> 255)" in err
+        assert ("so it comes out dark: give an 8-bit image" in err) == dark
+        if not dark:
+            np.testing.assert_array_equal(got, view.rgb)
+    cv2.imwrite(str(tmp_path / "grey3.png"), cv2.cvtColor(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR))
+    read_rgb(str(tmp_path / "grey3.png"))
+    assert "has R = G = B everywhere: a grayscale image saved as colour?" in capsys.readouterr().err
+    cv2.imwrite(str(tmp_path / "float.tif"), bgr.astype(np.float32) / 255)
+    with pytest.raises(SystemExit, match=r"holds float32 values: give an 8-bit \(or 16-bit\) colour image"):
+        read_rgb(str(tmp_path / "float.tif"))
+    assert "read as RGB" in USAGE and "BGR one, OpenCV's cv2.imread order, gives wrong answers without an error" in USAGE
+    assert "BGR array (OpenCV's ``cv2.imread`` order)" in Predictor.predict.__doc__
+    # The API.
+    with pytest.raises(ValueError, match=r"^rgb is a \(480, 640\) grayscale image: grayscale is not supported"):
+        p.predict(view.rgb[..., 0], LINEMOD_K, bbox=bbox)
+    with pytest.raises(ValueError, match=r"^rgb is \(480, 640, 4\), RGBA: pass rgb\[\.\.\., :3\], an \(H, W, 3\) RGB image"):
+        p.predict(np.dstack([view.rgb, np.full(view.rgb.shape[:2], 255, np.uint8)]), LINEMOD_K, bbox=bbox)
+
+
+def test_a_principal_point_far_from_the_image_centre_warns(runs):
+    """A transposed image (480x640 for a 640x480 camera's K) kept K's principal point inside
+    the image and passed: now it warns (not an error: a crop of a larger image is legitimate)."""
+    import warnings
+
+    from tripose.predictor import PredictorWarning
+
+    _, rgb, cache = runs
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"])
+    view, bbox, _, _, _ = _scene(p, 3)
+    transposed = np.ascontiguousarray(view.rgb.transpose(1, 0, 2))
+    with pytest.warns(PredictorWarning, match=r"^K's principal point \(cx, cy\) = \(325\.3, 242\.0\) is far from the centre "
+                                              r"\(240, 320\) of the 480x640 image: is the image transposed \(width and height "
+                                              r"swapped\) or resized, or K that of another resolution\? \(a crop of a larger "
+                                              r"image is fine\)$"):
+        p.predict(transposed, LINEMOD_K, bbox=[bbox[1], bbox[0], bbox[3], bbox[2]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PredictorWarning)
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox)  # LineMOD's own image: no warning
+
+
+def test_a_box_mostly_outside_the_image_names_the_box_format(runs, tmp_path):
+    """Corners [x1, y1, x2, y2] read as [x, y, w, h] run past the bottom right and were clipped
+    silently: a box with less than half its area inside is refused, naming the format; one
+    half inside (an amodal box of a truncated object) is still clipped."""
+    from tripose.predict import USAGE, main
+
+    p, view, bbox, args = _colour_cli(runs, tmp_path)
+    corners = [400, 300, 460, 360]  # x1, y1, x2, y2 of a box in the bottom right
+    message = (r"^bbox \[x, y, w, h\] = \[400, 300, 460, 360\] lies mostly outside the 640x480 image \(26% inside\): boxes "
+               r"are \[x, y, width, height\] in pixels; for corners \[x1, y1, x2, y2\] give \[x1, y1, x2 - x1, y2 - y1\]$")
+    with pytest.raises(ValueError, match=message):
+        p.predict(view.rgb, LINEMOD_K, bbox=corners)
+    with pytest.raises(ValueError, match=message):  # in a list too: one box refuses the frame's batch
+        p.predict(view.rgb, LINEMOD_K, bbox=[bbox, corners])
+    with pytest.raises(SystemExit, match="tripose.predict: " + message[1:]):
+        main([*args, f"bbox={corners}"])
+    assert Predictor._clip_box([600, 200, 80, 60], 640, 480) == [600.0, 200.0, 40.0, 60.0]  # 50% inside
+    assert "bbox is [x,y,width,height] in pixels, not corners" in USAGE
+    assert "one with less than half of its area inside is refused" in USAGE
+
+
+def test_depth_given_to_a_colour_run_is_unused_and_said_so_once(runs, tmp_path, capsys):
+    """A colour run cut on the box takes its translation from the box and the template: a depth
+    image changes nothing, which is now said once per Predictor (on stderr in the CLI); an
+    RGB-D run given no depth says how to get a colour-only model."""
+    import warnings
+
+    from tripose.predict import main
+    from tripose.predictor import PredictorWarning
+
+    rgbd, rgb, cache = runs
+    p, view, bbox, args = _colour_cli(runs, tmp_path)
+    assert p.depth_unused
+    message = (r"^the run's channels \['rgb'\] use no depth: the depth image is not used; the pose's translation comes from "
+               r"the box size and the matched template's distance")
+    with pytest.warns(PredictorWarning, match=message):
+        a = p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth * 1000)  # not even its units are looked at
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PredictorWarning)
+        b = p.predict(view.rgb, LINEMOD_K, bbox=bbox, depth=view.depth)  # once per Predictor
+    assert a.to_dict() == b.to_dict() == p.predict(view.rgb, LINEMOD_K, bbox=bbox).to_dict()
+    cv2.imwrite(str(tmp_path / "depth.png"), np.round(view.depth * 1000).astype(np.uint16))
+    capsys.readouterr()
+    main([*args[:-1], f"bbox={[bbox, bbox]}", f"depth={tmp_path / 'depth.png'}"])
+    err = capsys.readouterr().err
+    assert err.count("tripose.predict: warning: the run's channels ['rgb'] use no depth: the depth image is not used") == 1
+    # A colour run cut on the centre does use depth (for the distance): no warning.
+    c = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}", "data.crop=centre"])
+    assert not c.depth_unused
+    d = Predictor.from_run(rgbd, overrides=[f"paths.cache_dir={cache}"])
+    with pytest.raises(ValueError, match=r"^the run's channels \['rgb', 'depth'\] need a depth image \(metres\); for a "
+                                         r"colour-only model, train a colour run with patch\.channels=\[rgb\] "
+                                         r"\(tripose-train \.\.\. patch\.channels=\[rgb\]\)$"):
+        d.predict(view.rgb, LINEMOD_K, bbox=bbox)
+
+
+def test_intrinsics_in_either_form(runs, tmp_path, capsys):
+    """The CLI took only [fx, fy, cx, cy] and the API only the 3x3 matrix: both now take either
+    (and the matrix's 9 entries row by row), through one function that refuses anything else."""
+    from tripose.geometry.camera import as_intrinsics
+    from tripose.predict import main
+
+    K = LINEMOD_K
+    four = [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]
+    for form in (four, K, K.tolist(), K.ravel().tolist(), tuple(four)):
+        got = as_intrinsics(form)
+        assert got.dtype == np.float64 and got.shape == (3, 3)
+        np.testing.assert_array_equal(got, K)
+    forms = r"the accepted forms are \[fx, fy, cx, cy\], a 3x3 matrix \[\[fx, 0, cx\], \[0, fy, cy\], \[0, 0, 1\]\]"
+    for bad, shown in (([1, 2, 3], r"\[1, 2, 3\]"), ([[1, 2], [3, 4]], r"\[\[1, 2\], \[3, 4\]\]"), ("fx", "'fx'"),
+                       ([572, 573, "a", 242], r"\[572, 573, 'a', 242\]"),
+                       ([572, 573, float("nan"), 242], r"\[572, 573, nan, 242\]")):
+        with pytest.raises(ValueError, match=rf"^K must be \[fx, fy, cx, cy\], got {shown}: {forms}"):
+            as_intrinsics(bad)
+    with pytest.raises(ValueError, match=r"^K's focal lengths must be positive pixels, got fx=-572\.4, fy=573\.6"):
+        as_intrinsics([-572.4, 573.6, 325.3, 242.0])
+    with pytest.raises(ValueError, match=r"^K's last row must be \[0, 0, 1\], got \[325\.2611, 242\.04899, 1\.0\]: it looks "
+                                         r"transposed, give K\.T"):
+        as_intrinsics(K.T)
+    with pytest.raises(ValueError, match=r"^K's last row must be \[0, 0, 1\], got \[0\.0, 0\.0, 2\.0\] \(K = "):
+        as_intrinsics(K * 2)
+    # The API with the CLI's form, the CLI with the API's: the same answers.
+    p, view, bbox, args = _colour_cli(runs, tmp_path)
+    assert p.predict(view.rgb, four, bbox=bbox).to_dict() == p.predict(view.rgb, K, bbox=bbox).to_dict()
+    with pytest.raises(ValueError, match=rf"^K must be \[fx, fy, cx, cy\], got \[572\.4, 573\.6\]: {forms}"):
+        p.predict(view.rgb, [572.4, 573.6], bbox=bbox)
+    by_four = main(args)
+    matrix = "[" + ",".join("[" + ",".join(repr(float(v)) for v in row) + "]" for row in K) + "]"
+    assert main([*args, f"K={matrix}"]) == by_four
+    assert main([*args, f"K={K.ravel().tolist()}".replace(" ", "")]) == by_four
+    with pytest.raises(SystemExit, match=rf"^tripose\.predict: K must be \[fx, fy, cx, cy\], got \[\[1, 0\], \[0, 1\]\]: "
+                                         rf"{forms}"):
+        main([*args, "K=[[1,0],[0,1]]"])
+    with pytest.raises(SystemExit, match=r"^tripose\.predict: K's last row must be \[0, 0, 1\]"):
+        main([*args, f"K={K.T.ravel().tolist()}".replace(" ", "")])
+
+
+def test_cli_shows_the_predictors_warnings_on_stderr_once_even_when_it_fails(monkeypatch, tmp_path, capsys):
+    """The CLI's warnings: the Predictor's as its own stderr lines, each message once, and shown
+    also when the prediction then fails; other libraries' warnings as Python shows them."""
+    import warnings
+
+    import tripose.predictor
+    from tripose.predict import main
+    from tripose.predictor import PredictorWarning
+
+    class Fake:
+        def predict(self, *args, **kwargs):
+            warnings.warn("twice", PredictorWarning)
+            warnings.warn("twice", PredictorWarning)
+            warnings.warn("a library's", UserWarning)
+            raise ValueError("no answer")
+
+    monkeypatch.setattr(tripose.predictor.Predictor, "from_run", classmethod(lambda cls, *a, **k: Fake()))
+    cv2.imwrite(str(tmp_path / "rgb.png"), np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    with pytest.raises(SystemExit, match="^tripose.predict: no answer$"), pytest.warns(UserWarning, match="a library's") as w:
+        main([f"run_dir={tmp_path}", f"image={tmp_path / 'rgb.png'}", "K=[60,60,32,24]", "bbox=[1,2,3,4]"])
+    assert not any(issubclass(x.category, PredictorWarning) for x in w)  # those went to stderr, once
+    assert capsys.readouterr().err.count("tripose.predict: warning: twice") == 1

@@ -3,11 +3,13 @@
 ``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
 bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]``
 
-``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``camera`` is a BOP
-``camera.json`` (fx, fy, cx, cy, depth_scale); a depth PNG's values times ``depth_scale`` are
-metres (BOP's camera.json gives it in millimetres per unit, which is read as such). Detections
-are matched as the run's test was (its ``retrieval`` group); ``k`` answers per detection, the best
-and its alternatives (default: the run's ``retrieval.k``, at least 5).
+``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``K`` may also be the
+3x3 matrix or its 9 entries row by row. ``camera`` is a BOP ``camera.json`` (fx, fy, cx, cy,
+depth_scale); a depth PNG's values times ``depth_scale`` are metres (BOP's camera.json gives it in
+millimetres per unit, which is read as such). ``image`` is any colour image file, read as RGB
+(:func:`read_rgb`). Detections are matched as the run's test was (its ``retrieval`` group); ``k``
+answers per detection, the best and its alternatives (default: the run's ``retrieval.k``, at
+least 5). Warnings (:class:`tripose.predictor.PredictorWarning` and the image's) go to stderr.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import contextlib
 import difflib
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import cv2
@@ -30,8 +33,14 @@ USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy]
        (or python -m tripose.predict ...)
 
 The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
-bbox and center may be lists of them (bbox=[[...],[...]]): a frame's detections in one call.
-A box running past the image border is clipped to it. camera is a BOP camera.json.
+image is any colour image file (PNG, JPEG, ...), read as RGB: 8-bit, or 16-bit read as value/257;
+grayscale is refused, an alpha channel dropped. (Through the Python API images are RGB arrays:
+a BGR one, OpenCV's cv2.imread order, gives wrong answers without an error.)
+K is [fx,fy,cx,cy] in pixels, or the 3x3 matrix [[fx,0,cx],[0,fy,cy],[0,0,1]]; camera is a BOP
+camera.json. depth_scale is metres per stored depth unit (0.001: millimetres, the default with K).
+bbox is [x,y,width,height] in pixels, not corners [x1,y1,x2,y2]. bbox and center may be lists of
+them (bbox=[[...],[...]]): a frame's detections in one call. A box running a little past the
+image border is clipped to it; one with less than half of its area inside is refused.
 detections takes the boxes of one image (image_id, and scene_id where image ids repeat across
 scenes) from a BOP default-detection file; each answer then carries the detector's score and
 category_id. ensemble joins other runs (e.g. other seeds of the same recipe): their best
@@ -78,13 +87,55 @@ def read_image(path: str, what: str, flags: int) -> np.ndarray:
     return img
 
 
+def warn(message: str) -> None:
+    """A warning for the CLI's user, on stderr (stdout carries the JSON alone)."""
+    print(f"tripose.predict: warning: {message}", file=sys.stderr)
+
+
+def read_rgb(path: str) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB image of a colour image file.
+
+    The file is read as stored first, since reading it as colour would silently turn a grayscale
+    image into three equal channels and drop an alpha channel. Grayscale (one channel, which
+    OpenCV gives for a single-channel file) and float images are refused; an alpha channel is
+    dropped with a warning (transparent pixels keep their stored colour); 16-bit colour is read
+    as value / 257 (the full 16-bit range onto 0..255, exact for 8-bit values stored as 16 bits),
+    with a warning, one more where the values use only 12 bits or fewer and so come out dark.
+    """
+    raw = read_image(path, "image", cv2.IMREAD_UNCHANGED)
+    if raw.ndim == 2 or raw.shape[2] == 1:
+        raise SystemExit(f"tripose.predict: image {path} has one channel (grayscale): tripose needs the colour RGB image "
+                         "the camera gave")
+    if raw.dtype not in (np.uint8, np.uint16):
+        raise SystemExit(f"tripose.predict: image {path} holds {raw.dtype} values: give an 8-bit (or 16-bit) colour image")
+    if raw.shape[2] == 4:
+        warn(f"image {path} has an alpha channel: it is dropped, and transparent pixels keep their stored colour "
+             "(often black or white, not the scene)")
+    # Read again as colour for the pixels: as before, EXIF orientation applies (the unchanged
+    # read ignores it) and the alpha channel goes; ANYDEPTH keeps 16 bits for the rule below.
+    img = read_image(path, "image", cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH)
+    if img.dtype == np.uint16:
+        top = int(img.max())
+        dark = "" if top >= 4096 else (f"; its largest value is {top} (10- or 12-bit data?), so it comes out dark: "
+                                        "give an 8-bit image")
+        warn(f"image {path} is 16-bit colour: read as 8-bit by value / 257 (65535 -> 255){dark}")
+        img = np.round(img / 257.0).astype(np.uint8)
+    if (img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all():
+        warn(f"image {path} has R = G = B everywhere: a grayscale image saved as colour? tripose needs the colour "
+             "image the camera gave")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
 def intrinsics(args: dict) -> tuple[np.ndarray, float]:
-    """(K, depth scale in metres per unit) from ``K=`` or a BOP ``camera=`` file."""
+    """(K, depth scale in metres per unit) from ``K=`` ([fx, fy, cx, cy], a 3x3 matrix or its 9
+    entries row by row: :func:`tripose.geometry.camera.as_intrinsics`) or a BOP ``camera=`` file."""
+    from tripose.geometry.camera import as_intrinsics
+
     scale = 0.001
     if "camera" in args:
         try:
             cam = json.loads(Path(args["camera"]).read_text())
-            K = np.array([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]], np.float64)
+            K = as_intrinsics([[cam["fx"], 0, cam["cx"]], [0, cam["fy"], cam["cy"]], [0, 0, 1]])
             scale = float(cam.get("depth_scale", 1.0)) * 0.001  # BOP: depth unit in mm
         except KeyError as e:
             raise SystemExit(f"tripose.predict: camera {args['camera']} lacks {e} "
@@ -92,10 +143,10 @@ def intrinsics(args: dict) -> tuple[np.ndarray, float]:
         except (OSError, ValueError) as e:
             raise SystemExit(f"tripose.predict: cannot read camera {args['camera']}: {e}") from None
     if "K" in args:
-        k = args["K"]
-        if not (isinstance(k, list) and len(k) == 4):
-            raise SystemExit(f"tripose.predict: K must be [fx, fy, cx, cy], got {k!r}")
-        K = np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1]], np.float64)
+        try:
+            K = as_intrinsics(args["K"])
+        except ValueError as e:
+            raise SystemExit(f"tripose.predict: {e}") from None
     return K, float(args.get("depth_scale", scale))
 
 
@@ -126,23 +177,36 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if "detections" in args:
         args["bbox"], extra = detection_boxes(args)
     K, scale = intrinsics(args)
-    rgb = cv2.cvtColor(read_image(args["image"], "image", cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    rgb = read_rgb(args["image"])
     depth = None
     if "depth" in args:
         depth = read_image(args["depth"], "depth image", cv2.IMREAD_UNCHANGED)
         if depth.ndim != 2:
             raise SystemExit(f"tripose.predict: depth image {args['depth']} must have one channel, got {depth.shape}")
         depth = depth.astype(np.float32) * scale
-    from tripose.predictor import Predictor
+    from tripose.predictor import Predictor, PredictorWarning
     from tripose.run.folders import RunDirError, parse_members
 
+    caught: list[warnings.WarningMessage] = []
     try:
-        with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
-            p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
-                                   device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")))
-            out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", PredictorWarning)  # each shown; the Predictor gives its own once
+            with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+                p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
+                                       device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")))
+                out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
+    finally:
+        # After the recording ends (inside it, showing a warning would record it again): the
+        # Predictor's warnings as the CLI's own lines, each message once; others as Python shows them.
+        shown = set()
+        for w in caught:
+            if not issubclass(w.category, PredictorWarning):
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            elif str(w.message) not in shown:
+                shown.add(str(w.message))
+                warn(str(w.message))
     res = [_rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
     if extra is not None:  # the detector's own fields beside tripose's answer
         res = [{**r, "detector": e} for r, e in zip(res, extra)]

@@ -4,6 +4,9 @@
     p = Predictor.from_run("outputs/demo")
     out = p.predict(rgb, K, bbox=[x, y, w, h], depth=depth_m)   # one detection -> Prediction
 
+``rgb`` is RGB: an array from ``cv2.imread`` is BGR and gives wrong answers without an error
+(convert it with ``cv2.cvtColor(img, cv2.COLOR_BGR2RGB)``). ``depth`` is in metres.
+
 A detection is a box or a centre pixel. The object's 3-D centre is estimated along the ray
 through that pixel: from the measured depth there (surface depth plus the matched template's
 depth offset from the centre to that surface point), or without depth from the box size and the
@@ -14,6 +17,8 @@ image is ``Rc^T R_template``.
 """
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,13 +33,34 @@ from tripose.data.edge_cache import cached_edge_templates
 from tripose.data.patches import InputFormat, extract
 from tripose.data.samples import SampleSet
 from tripose.data.view import View
-from tripose.geometry.camera import ray_to_axis_rotation, translation_from_template
+from tripose.geometry.camera import as_intrinsics, ray_to_axis_rotation, translation_from_template
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix, rotate_pose
 from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match, merge_rolled
 from tripose.retrieval.verify import response_maps, verify
+
+#: How far, as a factor either way, a measured depth may lie outside the run's training distances
+#: before it is refused. Unit mistakes are factors of 10 and more (millimetres read as metres 1000,
+#: centimetres 100, BigBIRD's 0.1 mm 10^4), while a scene the run can describe is within a factor
+#: of 2 or 3 of its training distance: 5x farther, an object covers 1/25 of the pixels it had in
+#: training, and 5x nearer, the 0.4 m cube of a 0.6 m run no longer fits in front of the camera.
+DEPTH_FACTOR = 5.0
+#: The same for a distance from a box's size (no depth): looser, since a small box (a distant or
+#: partly seen object, a detector's false positive) honestly puts an object several times beyond
+#: the templates, while a box or K in other units (normalised coordinates, a focal length in
+#: millimetres) puts it 100 times and more off.
+BOX_FACTOR = 20.0
+#: How far K's principal point may lie from the image centre, as a fraction of the image's side,
+#: before a warning: calibrated cameras are within a few percent (LineMOD 1.6%); a transposed
+#: 640x480 image moves it 18% (85 px of 480), a K of another resolution more.
+PRINCIPAL_POINT_TOL = 0.15
+
+
+class PredictorWarning(UserWarning):
+    """An input the Predictor accepts but whose answer may not be what the caller meant (the CLI
+    prints these on stderr)."""
 
 
 @dataclass
@@ -113,6 +139,10 @@ class Predictor:
             None: computed at every start, about 10 s for LM-O).
         device: where the network runs: ``auto`` (a GPU if torch sees one), ``cpu``, ``cuda``
             (:func:`tripose.run.runtime.resolve_device`); cutting and the search stay on the CPU.
+        distance_jitter: the +- fraction of the views' distance the run's training and test views
+            were rendered at (``data.distance_jitter``): with the templates' distances, the run's
+            training distances, against which a measured depth or an estimated distance far
+            outside is refused (:data:`DEPTH_FACTOR`, :data:`BOX_FACTOR`).
     """
 
     def __init__(
@@ -121,7 +151,7 @@ class Predictor:
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
         aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
         verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0), verify_shift: int = 1,
-        cache_dir: str | None = None,
+        cache_dir: str | None = None, distance_jitter: float = 0.1,
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -162,6 +192,13 @@ class Predictor:
         s = size // 2
         centre_depth = db.depth[:, 0, s - 1: s + 1, s - 1: s + 1].float().mean(dim=(1, 2))
         self.surface_offset = torch.where(centre_depth < 1.0, (centre_depth - 0.5) * self.cube, torch.zeros(()))
+        # The run's training distances (metres): its templates' centres, widened by the views'
+        # jitter; None for templates stored without their centres (then only the cube's near
+        # limit is checked).
+        j = float(distance_jitter)
+        zc = db.centre[:, 2] if db.centre is not None and len(db) else None
+        self.distances = None if zc is None else (float(zc.min()) * (1 - j), float(zc.max()) * (1 + j))
+        self._warned: set[str] = set()  # the once-per-instance warnings given
 
     @classmethod
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int | None = None,
@@ -199,7 +236,8 @@ class Predictor:
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
                    inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
-                   verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift, cache_dir=dm.cache_dir)
+                   verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift, cache_dir=dm.cache_dir,
+                   distance_jitter=float(cfg.data.get("distance_jitter", 0.1)))
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
@@ -226,19 +264,38 @@ class Predictor:
         return verify(m, self.db.obj, self.db.q, self.edges, response_maps(rgb), keep=k or self.k)
 
     # --- images -------------------------------------------------------------------------------
-    def _check(self, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    def _check(self, rgb: np.ndarray, K: np.ndarray | Sequence,
+               depth: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The checked inputs of :meth:`predict`: (3, 3) float64 K, and depth as (H, W) float32
+        metres with anything not a positive number read as missing (or None)."""
         rgb = np.asarray(rgb)
+        if rgb.ndim == 2 or (rgb.ndim == 3 and rgb.shape[2] == 1):
+            raise ValueError(f"rgb is a {rgb.shape} grayscale image: grayscale is not supported, tripose needs the "
+                             "(H, W, 3) colour RGB image the camera gave")
+        if rgb.ndim == 3 and rgb.shape[2] == 4:
+            raise ValueError(f"rgb is {rgb.shape}, RGBA: pass rgb[..., :3], an (H, W, 3) RGB image (transparent pixels "
+                             "then keep their stored colour)")
         if rgb.ndim != 3 or rgb.shape[2] != 3:
             raise ValueError(f"rgb must be an (H, W, 3) image, got shape {rgb.shape}")
         if rgb.dtype != np.uint8:
             raise ValueError(f"rgb must be uint8 (0..255, RGB order), got {rgb.dtype}")
-        K = np.asarray(K, np.float64)
-        if K.shape != (3, 3) or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(f"K must be a (3, 3) intrinsic matrix with positive focal lengths, got {K.tolist()}")
+        K = as_intrinsics(K)
         h, w = rgb.shape[:2]
-        if not (0 < K[0, 2] < w and 0 < K[1, 2] < h):
-            raise ValueError(f"K's principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {w}x{h} image: "
+        cx, cy = K[0, 2], K[1, 2]
+        if not (0 < cx < w and 0 < cy < h):
+            raise ValueError(f"K's principal point ({cx:.1f}, {cy:.1f}) lies outside the {w}x{h} image: "
                              "the image is not the size K was calibrated for")
+        if K[0, 0] < w / 20 or K[1, 1] < h / 20:
+            # Over 168 degrees across the image: past what a pinhole K describes, and what a K
+            # normalised by the image size (fx about 1) or a focal length in millimetres gives.
+            raise ValueError(f"K's focal lengths fx={K[0, 0]:g}, fy={K[1, 1]:g} are under 1/20 of the {w}x{h} image's sides "
+                             "(a field of view over 168 degrees): is K normalised by the image size, or in millimetres? "
+                             "give it in pixels")
+        if abs(cx - w / 2) > PRINCIPAL_POINT_TOL * w or abs(cy - h / 2) > PRINCIPAL_POINT_TOL * h:
+            # A warning, not an error: a crop of a larger image legitimately moves it.
+            warnings.warn(f"K's principal point (cx, cy) = ({cx:.1f}, {cy:.1f}) is far from the centre ({w / 2:g}, {h / 2:g}) "
+                          f"of the {w}x{h} image: is the image transposed (width and height swapped) or resized, or K "
+                          "that of another resolution? (a crop of a larger image is fine)", PredictorWarning, stacklevel=3)
         if depth is not None:
             depth = np.asarray(depth, np.float32)
             if depth.shape != (h, w):
@@ -246,8 +303,75 @@ class Predictor:
             if not np.isfinite(depth).all() or (depth < 0).any():
                 depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
         if self.fmt.needs_depth and depth is None:
-            raise ValueError(f"the run's channels {list(self.fmt.channels)} need a depth image")
+            raise ValueError(f"the run's channels {list(self.fmt.channels)} need a depth image (metres); for a colour-only "
+                             "model, train a colour run with patch.channels=[rgb] (tripose-train ... patch.channels=[rgb])")
+        if depth is not None and self.depth_unused:
+            if "depth" not in self._warned:
+                self._warned.add("depth")
+                warnings.warn(f"the run's channels {list(self.fmt.channels)} use no depth: the depth image is not used; the "
+                              "pose's translation comes from the box size and the matched template's distance (an RGB-D "
+                              "run, patch.channels=[rgb,depth], uses depth)", PredictorWarning, stacklevel=3)
+            depth = None  # what the answer comes from: no depth at all, nor its checks
         return K, depth
+
+    @property
+    def depth_unused(self) -> bool:
+        """Whether a depth image changes nothing: colour channels cut on the box (``_boxes`` only
+        seeds the cut's distance with it, and colour patches do not depend on that distance), the
+        translation then following from the box and the template. A colour run cut on the centre
+        (``data.crop=centre``) does use depth, for the distance."""
+        return not self.fmt.needs_depth and self.crop == "box"
+
+    # --- distances ----------------------------------------------------------------------------
+    def _check_distance(self, z: float, what: str, factor: float, hint: str, near: float = 0.0) -> None:
+        """Refuses a distance ``z`` (metres): one at most ``near`` (the cube's near half, which a
+        centre crop cannot cut), or one more than ``factor`` times outside the run's training
+        distances. ``what`` says where ``z`` came from, ``hint`` the likely cause."""
+        span = "" if self.distances is None else f"{self.distances[0]:.2f}-{self.distances[1]:.2f} m"
+        if z <= near:
+            raise ValueError(f"{what}: inside the near half of the run's {self.cube:g} m cube (patch.cube), nearer than its "
+                             f"patches can frame (the run's training distances: {span or 'unknown'}): {hint}")
+        if self._outside(z, factor):
+            raise ValueError(f"{what}: far outside the run's training distances ({span}): {hint}")
+
+    def _outside(self, z: float, factor: float) -> bool:
+        """Whether ``z`` (metres) lies more than ``factor`` times outside the training distances."""
+        return self.distances is not None and not self.distances[0] / factor <= z <= self.distances[1] * factor
+
+    def _depth_hint(self, z: float) -> str:
+        """The likely cause of a measured depth ``z`` (metres) far from the training distances:
+        the unit that brings it nearest them, when one brings it within their range."""
+        generic = "is the depth in metres? give depth_scale=<metres per stored unit> (CLI) or depth in metres (API)"
+        if self.distances is None or z <= 0:
+            return generic
+        mid = math.sqrt(self.distances[0] * self.distances[1])
+        units = ((1e-3, "is the depth in millimetres? give depth_scale=0.001 (CLI) or depth in metres (API)"),
+                 (1e-4, "is the depth in tenths of a millimetre? give depth_scale=0.0001 (CLI) or depth in metres (API)"),
+                 (1e-2, "is the depth in centimetres? give depth_scale=0.01 (CLI) or depth in metres (API)"),
+                 (1e3, "is the depth divided by 1000 once too often (a scale applied to depth already in metres)? give "
+                       "depth_scale=<metres per stored unit> (CLI: 0.001 for millimetres) or depth in metres (API)"))
+        scale, hint = min(units, key=lambda u: abs(math.log(z * u[0] / mid)))
+        return hint if abs(math.log(z * scale / mid)) < math.log(DEPTH_FACTOR) else generic
+
+    def _check_depth(self, depth: np.ndarray, box: Sequence[float] | None, centre: tuple[float, float]) -> None:
+        """Refuses a detection's measured depth far outside the run's training distances: the
+        median of the valid depth in its box (or in 7x7 pixels around its centre pixel)."""
+        if box is not None:
+            x, y, bw, bh = box
+            win = depth[max(0, int(y)): max(0, int(math.ceil(y + bh))), max(0, int(x)): max(0, int(math.ceil(x + bw)))]
+            where = f"in bbox {_shown(box)}"
+        else:
+            u, v = int(centre[0]), int(centre[1])
+            win, where = depth[max(0, v - 3): v + 4, max(0, u - 3): u + 4], f"around center ({u}, {v})"
+        win = win[win > 0]
+        if win.size:
+            z = float(np.median(win))
+            self._check_distance(z, f"depth median {z:.3g} m {where}", DEPTH_FACTOR, self._depth_hint(z))
+
+    @staticmethod
+    def _box_hint(K: np.ndarray) -> str:
+        return (f"are the box [x, y, width, height] in this image's pixels and K (fx={K[0, 0]:g}, fy={K[1, 1]:g}) this "
+                "image's intrinsics in pixels (not normalised, not of another resolution)?")
 
     def _cut(self, view: View, X: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
         Rc = ray_to_axis_rotation(X)
@@ -256,20 +380,37 @@ class Predictor:
         return x, Rc
 
     def predict(
-        self, rgb: np.ndarray, K: np.ndarray, bbox: Sequence[float] | Sequence[Sequence[float]] | None = None,
+        self, rgb: np.ndarray, K: np.ndarray | Sequence, bbox: Sequence[float] | Sequence[Sequence[float]] | None = None,
         center: Sequence[float] | Sequence[Sequence[float]] | None = None, depth: np.ndarray | None = None,
     ) -> Prediction | list[Prediction]:
         """Identity and 6D pose of one detection, or of each of several.
 
         Args:
-            rgb: (H, W, 3) uint8 image, RGB order.
-            K: (3, 3) intrinsics of that image.
-            bbox: [x, y, w, h] in pixels, or a list of them.
+            rgb: (H, W, 3) uint8 image, RGB order. A BGR array (OpenCV's ``cv2.imread`` order)
+                gives wrong answers without an error: convert it first
+                (``cv2.cvtColor(img, cv2.COLOR_BGR2RGB)``). Grayscale (H, W) and RGBA (H, W, 4)
+                are refused.
+            K: intrinsics of that image: a (3, 3) matrix, [fx, fy, cx, cy], or the matrix's 9
+                entries row by row (:func:`tripose.geometry.camera.as_intrinsics`).
+            bbox: [x, y, width, height] in pixels (not corners), or a list of them. A box
+                running a little past the border is clipped to the image; one with less than
+                half of its area inside is refused.
             center: [u, v] object centre pixel(s), instead of or besides ``bbox``.
-            depth: optional (H, W) depth in metres (0 = missing); needed when the run uses depth.
+            depth: optional (H, W) depth in metres (0 = missing); needed when the run uses depth,
+                unused (with a warning) by a colour run cut on the box.
 
         Returns:
             A :class:`Prediction` for one detection, a list for a list.
+
+        Raises:
+            ValueError: for inputs that cannot be right (see :meth:`_check`, :meth:`_clip_box`),
+                among them a depth or a box-size distance far outside the run's training
+                distances (:data:`DEPTH_FACTOR`, :data:`BOX_FACTOR`: depth in millimetres, a box
+                or K in other units).
+
+        Warns:
+            PredictorWarning: K's principal point far from the image centre; depth given to a
+                run that does not use it (once per Predictor).
         """
         K, depth = self._check(rgb, K, depth)
         h, w = rgb.shape[:2]
@@ -293,8 +434,9 @@ class Predictor:
 
     @staticmethod
     def _clip_box(box, w: int, h: int) -> list[float]:
-        """The box [x, y, w, h] clipped to the image (amodal boxes and detectors run past its
-        border); a box with no pixel inside, or not four finite numbers, is refused."""
+        """The box [x, y, w, h] clipped to the image (amodal boxes and detectors run a little
+        past its border); a box with no pixel inside, less than half of its area inside, or not
+        four finite numbers, is refused."""
         try:
             x, y, bw, bh = (float(v) for v in box)
         except (TypeError, ValueError):
@@ -304,6 +446,14 @@ class Predictor:
         x0, y0, x1, y1 = max(x, 0.0), max(y, 0.0), min(x + bw, float(w)), min(y + bh, float(h))
         if x1 <= x0 or y1 <= y0:
             raise ValueError(f"bbox {list(box)} has no pixel inside the {w}x{h} image (x, y, w, h in pixels)")
+        inside = (x1 - x0) * (y1 - y0) / (bw * bh)
+        if inside < 0.5:
+            # Mostly outside is rarely an amodal box (those overhang by a truncated part) and
+            # typically corners [x1, y1, x2, y2] read as a width and height, which overhang the
+            # bottom right by x1, y1.
+            raise ValueError(f"bbox [x, y, w, h] = {_shown(box)} lies mostly outside the {w}x{h} image ({inside:.0%} inside): "
+                             "boxes are [x, y, width, height] in pixels; for corners [x1, y1, x2, y2] give "
+                             "[x1, y1, x2 - x1, y2 - y1]")
         return [x0, y0, x1 - x0, y1 - y0]
 
     def _one(self, view: View, K: np.ndarray, box, centre, depth) -> Prediction:
@@ -320,9 +470,15 @@ class Predictor:
                 raise ValueError(f"center {list(centre)} is outside the {w}x{h} image")
         else:
             u, v = x + bw / 2, y + bh / 2
+        if depth is not None:  # the units first: every estimate below builds on them
+            self._check_depth(depth, None if box is None else [x, y, bw, bh], (u, v))
         Kinv = np.linalg.inv(K)
         u_box, v_box = (x + bw / 2, y + bh / 2) if box is not None else (u, v)
         extent_px = max(bw, bh) if box is not None else None
+        # Where each centre estimate comes from, for the distance checks before each cut.
+        by_depth = ("from the depth", DEPTH_FACTOR, "is the depth in metres (CLI: depth_scale=<metres per stored unit>), "
+                    "and the object that near the camera?")
+        by_box = (f"from the size of bbox {_shown([x, y, bw, bh])}" if box is not None else "", BOX_FACTOR, self._box_hint(K))
 
         def surface(u: float, v: float) -> float | None:
             if depth is None:
@@ -339,17 +495,26 @@ class Predictor:
         # median template extent seen at the box size.
         ray = Kinv @ np.array([u, v, 1.0])
         if z_s is not None:
-            z = z_s - float(self.surface_offset.median())
+            z, source = z_s - float(self.surface_offset.median()), by_depth
         else:
             # A box alone says little about the distance of an unknown object: try the extents
-            # of small to large templates and start from the most confident match.
+            # of small to large templates and start from the most confident match (of those
+            # guesses a patch can be cut at and that are not absurd; none: refused below).
             qs = torch.tensor([0.1, 0.3, 0.5, 0.7, 0.9], dtype=self.extents.dtype)
             zs = (K[0, 0] * torch.quantile(self.extents, qs) / extent_px).tolist()
-            xin = torch.cat([self._cut(view, ray * zc)[0] for zc in zs])
-            z = zs[int(self.match_inputs(xin, 1, None if box is None else [[x, y, bw, bh]]).distance.argmin())]
+            source = by_box
+            fit = [zc for zc in zs if zc > self.cube / 2 and not self._outside(zc, BOX_FACTOR)]
+            if fit:
+                xin = torch.cat([self._cut(view, ray * zc)[0] for zc in fit])
+                z = fit[int(self.match_inputs(xin, 1, None if box is None else [[x, y, bw, bh]]).distance.argmin())]
+            else:
+                z = zs[len(zs) // 2]
         X = ray * z
         answer = None
         for _ in range(4):
+            what, factor, hint = source
+            self._check_distance(float(X[2]), f"object centre estimated at z={X[2]:.3g} m {what}", factor, hint,
+                                 near=self.cube / 2)
             xin, Rc = self._cut(view, X)
             m = self.match_inputs(xin, boxes=None if box is None else [[x, y, bw, bh]])
             best = int(m.best[0])
@@ -361,9 +526,9 @@ class Predictor:
                 v = v_box - K[1, 1] * float(self.box_offset[best, 1]) / z_ref
             z_s = surface(u, v)
             if z_s is not None:
-                z_new = z_s - float(self.surface_offset[best])
+                z_new, source = z_s - float(self.surface_offset[best]), by_depth
             else:
-                z_new = K[0, 0] * float(self.extents[best]) / extent_px
+                z_new, source = K[0, 0] * float(self.extents[best]) / extent_px, by_box
             X_new = (Kinv @ np.array([u, v, 1.0])) * z_new
             if answer is None or float(m.distance[0]) < answer[0]:
                 # The most confident cut wins, with the centre its match refined.
@@ -388,6 +553,7 @@ class Predictor:
         for x, y, bw, bh in boxes:
             z = None
             if depth is not None:
+                self._check_depth(depth, [x, y, bw, bh], (x + bw / 2, y + bh / 2))
                 r = max(2, int(0.1 * min(bw, bh)))
                 u, v = int(x + bw / 2), int(y + bh / 2)
                 win = depth[max(0, v - r): v + r + 1, max(0, u - r): u + r + 1]
@@ -413,6 +579,9 @@ class Predictor:
                 centre = np.array([c * cx - s * cy, s * cx + c * cy, cz])
                 focal = float(self.db.focal[best]) / float(grow[i][best]) if roll[i] else float(self.db.focal[best])
                 X = translation_from_template(cut.Rc, cut.focal, centre, focal)
+                d = float(np.linalg.norm(X))
+                self._check_distance(d, f"the box [x, y, w, h] = {_shown(boxes[i])} puts the object {d:.3g} m from the camera",
+                                     BOX_FACTOR, self._box_hint(K))
                 if answers[i] is None or float(m.distance[i]) < answers[i][0]:
                     # The verification's alternatives are templates as stored: not rolled back.
                     alt_roll = 0.0 if self.edges is not None else float(roll[i])
@@ -469,3 +638,8 @@ def _row(m: Matches, i: int) -> Matches:
     """Query ``i`` of a batch of matches, as a batch of one."""
     return Matches(obj=m.obj[i: i + 1], q=m.q[i: i + 1], distance=m.distance[i: i + 1], neighbours=m.neighbours[i: i + 1],
                    distances=m.distances[i: i + 1], best=m.best[i: i + 1], roll=None if m.roll is None else m.roll[i: i + 1])
+
+
+def _shown(box: Sequence[float]) -> str:
+    """A box's numbers as a user wrote them: [287, 149, 48, 59] rather than [287.0, 149.0, ...]."""
+    return "[" + ", ".join(f"{float(v):g}" for v in box) + "]"

@@ -1,6 +1,8 @@
 """Cameras in the OpenCV convention (x right, y down, z forward); poses are object-to-camera."""
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 #: LineMOD / LM-O colour camera (BOP ``scene_camera.json``), 640 x 480.
@@ -119,3 +121,46 @@ def translation_from_template(Rc: np.ndarray, focal: float, template_centre: np.
     """
     c = np.asarray(template_centre, np.float64)
     return Rc.T @ np.array([c[0], c[1], c[2] * focal / float(template_focal)])
+
+
+#: The forms :func:`as_intrinsics` accepts, for its messages.
+INTRINSICS_FORMS = ("[fx, fy, cx, cy], a 3x3 matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] "
+                    "(nested lists or an array) or its 9 numbers row by row")
+
+
+def as_intrinsics(K: np.ndarray | Sequence[float] | Sequence[Sequence[float]]) -> np.ndarray:
+    """The (3, 3) float64 intrinsic matrix of ``K`` in any of its usual forms.
+
+    The CLI's ``K=[fx,fy,cx,cy]`` and the API's matrix are the same camera: each entry point
+    takes either, so a user who has one form does not have to rebuild the other.
+
+    Args:
+        K: [fx, fy, cx, cy] (pixels), a (3, 3) matrix (nested lists or an array), or its 9
+            entries row by row.
+
+    Returns:
+        (3, 3) float64 ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``.
+
+    Raises:
+        ValueError: for any other shape or non-numbers (listing the accepted forms), a focal
+            length that is not positive, or a last row other than [0, 0, 1] (a transposed K has
+            cx, cy there).
+    """
+    shown = K.tolist() if isinstance(K, np.ndarray) else K
+    try:
+        a = np.asarray(K, np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.dtype != np.float64 or a.shape not in ((4,), (9,), (3, 3)) or not np.isfinite(a).all():
+        raise ValueError(f"K must be [fx, fy, cx, cy], got {shown!r}: the accepted forms are {INTRINSICS_FORMS}")
+    if a.shape == (4,):
+        fx, fy, cx, cy = a
+        a = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    a = a.reshape(3, 3)
+    if not np.array_equal(a[2], [0.0, 0.0, 1.0]):
+        # A transposed matrix (e.g. from a column-major file) carries cx, cy in its last row.
+        hint = ": it looks transposed, give K.T" if a[2, 2] == 1 and a[0, 2] == a[1, 2] == 0 else ""
+        raise ValueError(f"K's last row must be [0, 0, 1], got {a[2].tolist()}{hint} (K = {a.tolist()})")
+    if not (a[0, 0] > 0 and a[1, 1] > 0):
+        raise ValueError(f"K's focal lengths must be positive pixels, got fx={a[0, 0]:g}, fy={a[1, 1]:g} (K = {a.tolist()})")
+    return a

@@ -22,6 +22,25 @@ from tripose.run.builders import retrieval_settings
 log = logging.getLogger(__name__)
 
 
+def _predict_boxes(p: Predictor, rgb: np.ndarray, K: np.ndarray, boxes: list[list[float]], depth: np.ndarray | None,
+                   refused: list[str]) -> list[tuple[int, object]]:
+    """(box index, prediction) of a frame's boxes, in one batch; when the Predictor refuses one
+    (a detection mostly outside the image, or one whose size puts the object far beyond the
+    training distances), each box alone, the refused ones left out and their messages added to
+    ``refused``: one bad detection costs its own estimate, not the frame's or the export's."""
+    try:
+        return list(enumerate(p.predict(rgb, K, bbox=boxes, depth=depth)))
+    except ValueError:
+        pass
+    out = []
+    for j, box in enumerate(boxes):
+        try:
+            out.append((j, p.predict(rgb, K, bbox=[box], depth=depth)[0]))
+        except ValueError as e:
+            refused.append(f"bbox {list(box)}: {e}")
+    return out
+
+
 def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path,
                detections: str | None = None) -> dict[str, float]:
     """Estimates full 6D poses in the real test frames, as the Predictor does for a user's image;
@@ -63,6 +82,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     dets = read_detections(detections, objects.obj_ids, objects.frames()) if detections else None
     frames = sorted(set(targets) | set(dets or {}))
     rows, target_rows = [], []
+    refused: list[str] = []  # the Predictor's refusals of single boxes (a detector's box off the image)
     for scene, frame in tqdm(frames, desc="export=bop: frames", leave=False):
         insts = targets.get((scene, frame), [])
         if dets is None:
@@ -72,10 +92,10 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
             boxes, scores = [list(d.bbox) for d in found], [d.score for d in found]
         rgb, depth, K, _ = objects.read_frame(scene, frame)
         t0 = time.perf_counter()
-        preds = p.predict(rgb, K, bbox=boxes, depth=depth) if boxes else []
+        preds = _predict_boxes(p, rgb, K, boxes, depth, refused) if boxes else []
         dt = time.perf_counter() - t0
         estimates = []
-        for j, pr in enumerate(preds):
+        for j, pr in preds:
             obj_id = objects.obj_ids[pr.obj]
             R = np.asarray(pr.R, np.float64)
             t_mm = (np.asarray(pr.t) - R @ objects.centre(obj_id)) * 1000.0  # box centre -> model origin
@@ -98,6 +118,9 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     # scores what tripose scores.
     write_json_atomic(out_dir / "targets.json", target_rows)
     log.info(f"BOP results ({len(rows)} estimates): {path}")
+    if refused:
+        log.warning(f"export=bop: {len(refused)} boxes refused by the Predictor (no estimate for them), the first: "
+                    f"{refused[0]}")
     scored = errors.scores("test/bop")
     roles = info.get("role")
     if roles is not None:  # the same matching, counted over the tune and report frames apart
