@@ -381,3 +381,15 @@ def test_a_home_folder_in_a_value_is_expanded(tmp_path):
 def test_bad_view_range_keys_name_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message):
         validate(compose(overrides))
+
+
+def test_predict_ends_an_error_in_one_line(tmp_path):
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "photo.png"), np.zeros((48, 64, 3), np.uint8))
+    res = subprocess.run([sys.executable, "-m", "tripose.predict", f"run_dir={tmp_path / 'nowhere'}",
+                          f"image={tmp_path / 'photo.png'}", "K=[50,50,32,24]", "bbox=[1,2,3,4]"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and "Traceback" not in res.stderr
+    assert _last_line(res.stderr) == f"tripose.predict: run_dir {tmp_path / 'nowhere'} does not exist"

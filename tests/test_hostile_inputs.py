@@ -403,8 +403,11 @@ def test_predict_cli_arguments(tmp_path):
         main([*base, "imgae=x.png"])
     with pytest.raises(SystemExit, match=r"K must be \[fx, fy, cx, cy\], got \[572\.4, 573\.6, 325\.3\]"):
         main([f"run_dir={tmp_path}", f"image={tmp_path / 'x.png'}", "K=[572.4,573.6,325.3]", "bbox=[1,2,3,4]"])
-    with pytest.raises(SystemExit, match=r"cannot read image .*missing\.png \(missing or not an image\)"):
+    with pytest.raises(SystemExit, match=r"tripose.predict: image .*missing\.png not found"):
         main([*base, f"image={tmp_path / 'missing.png'}"])
+    (tmp_path / "junk.png").write_bytes(b"not a png")
+    with pytest.raises(SystemExit, match=r"cannot read image .*junk\.png \(missing or not an image\)"):
+        main([*base, f"image={tmp_path / 'junk.png'}"])
     (tmp_path / "camera.json").write_text('{"fx": 572.4}')
     with pytest.raises(SystemExit, match=r"camera .*camera\.json lacks 'cx' \(a BOP camera\.json holds fx, fy, cx, cy\)"):
         main([f"run_dir={tmp_path}", "image=x.png", f"camera={tmp_path / 'camera.json'}", "bbox=[1,2,3,4]"])

@@ -81,6 +81,8 @@ def parse(argv: list[str]) -> dict:
 
 
 def read_image(path: str, what: str, flags: int) -> np.ndarray:
+    if not Path(path).is_file():  # before OpenCV, which prints a warning of its own for a missing file
+        raise SystemExit(f"tripose.predict: {what} {path} not found")
     img = cv2.imread(path, flags)
     if img is None:
         raise SystemExit(f"tripose.predict: cannot read {what} {path} (missing or not an image)")
@@ -226,8 +228,15 @@ def _rounded(x, digits: int = 6):
 
 
 def cli() -> None:
-    """The ``tripose-predict`` console script."""
-    main()
+    """The ``tripose-predict`` console script: any error in one line (``--verbose`` keeps the
+    traceback, :mod:`tripose.run.errors`); ``image=~/photo.png`` has its home folder written out."""
+    from tripose.run.errors import one_line_errors, take_verbose_flag
+    from tripose.run.overrides import expand_home
+
+    take_verbose_flag()
+    expand_home(sys.argv)
+    with one_line_errors("tripose.predict"):
+        main()
 
 
 if __name__ == "__main__":
