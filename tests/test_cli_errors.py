@@ -83,7 +83,7 @@ def test_wrong_type_on_the_command_line_is_one_line():
     ("model.descriptor_dim", "32", "model.descriptor_dim must be an integer >= 1, got '32'"),
     ("views.db_level", 2.5, "views.db_level must be an integer, got 2.5"),
     ("views.train_level", "3", "views.train_level must be an integer, got '3'"),
-    ("optimizer.lr", 0, "optimizer.lr must be > 0, got 0"),
+    ("optimizer.lr", -0.001, "optimizer.lr must be >= 0, got -0.001"),
     ("optimizer.lr", "1e-3", "optimizer.lr must be a number, got '1e-3'"),
     ("seed", -1, "seed must be an integer in [0, 4294967295] (numpy's seeds), got -1"),
     ("seed", "0", "seed must be an integer, got '0'"),

@@ -227,8 +227,8 @@ def validate(cfg: DictConfig) -> None:
         raise ConfigError(f"seed must be an integer in [{SEED_RANGE[0]}, {SEED_RANGE[1]}] (numpy's seeds), got {seed}")
     if "lr" in (cfg.get("optimizer") or {}):
         lr = _number(cfg, "optimizer.lr")
-        if not lr > 0:
-            raise ConfigError(f"optimizer.lr must be > 0, got {lr}")
+        if not lr >= 0:  # 0 freezes the weights (a test of early stopping does); below 0 climbs the loss
+            raise ConfigError(f"optimizer.lr must be >= 0, got {lr}")
     if "weight_decay" in (cfg.get("optimizer") or {}) and not _number(cfg, "optimizer.weight_decay") >= 0:
         raise ConfigError(f"optimizer.weight_decay must be >= 0, got {cfg.optimizer.weight_decay}")
     render_workers(cfg.get("render_workers", 1))
