@@ -280,7 +280,9 @@ def test_ctrl_c_after_an_epoch_keeps_the_run_marked_failed_until_resumed(tmp_pat
             "views.inplane=false", "patch.size=32", "data.val_per_object=3", "data.batch_size=16",
             "data.steps_per_epoch=20", "trainer.max_epochs=100", "trainer.enable_progress_bar=false"]
     cmd = [sys.executable, "-m", "tripose.train", *args, f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # faulthandler: should the shutdown ever hang, SIGABRT below prints every thread's stack.
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})
     try:
         deadline = time.monotonic() + 300
         while not (run / "checkpoints" / "last.ckpt").is_file():
@@ -289,7 +291,12 @@ def test_ctrl_c_after_an_epoch_keeps_the_run_marked_failed_until_resumed(tmp_pat
             time.sleep(0.1)
         time.sleep(1.0)  # the checkpoint written whole, the next epoch's steps running
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        try:
+            _, err = proc.communicate(timeout=300)  # on 2 loaded cores the shutdown took up to 50 s
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            _, err = proc.communicate(timeout=30)
+            pytest.fail(f"no exit 300 s after Ctrl-C; the stacks:\n{err[-6000:]}")
     finally:
         if proc.poll() is None:
             proc.kill()
