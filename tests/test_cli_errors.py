@@ -281,8 +281,12 @@ def test_ctrl_c_after_an_epoch_keeps_the_run_marked_failed_until_resumed(tmp_pat
             "data.steps_per_epoch=20", "trainer.max_epochs=100", "trainer.enable_progress_bar=false"]
     cmd = [sys.executable, "-m", "tripose.train", *args, f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={run}"]
     # faulthandler: should the shutdown ever hang, SIGABRT below prints every thread's stack.
+    # preexec_fn: a suite started in the background of a non-interactive shell (CI, nohup) runs
+    # with SIGINT ignored, which its children inherit, and Python then leaves Ctrl-C ignored, as
+    # a user who starts a training that way asks: the training here gets the terminal's default.
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 300
         while not (run / "checkpoints" / "last.ckpt").is_file():
