@@ -37,10 +37,13 @@ def compose(overrides: list[str] | None = None, output_dir: str | Path = "/tmp/t
     return cfg
 
 
-#: The smallest real training through ``tripose.train.run``: coarse grids, 32 px, 3 steps.
+#: The smallest real training through ``tripose.train.run``: coarse grids, 32 px, 3 steps. Its
+#: runs answer with retrieval's own poses (``retrieval.pose_refine=none``): the tests built on them
+#: check retrieval; refinement has its own (tests/test_refine_*.py, test_predictor's refine tests).
 TINY_REAL = [
     "views.db_level=0", "views.train_level=1", "views.inplane=false", "patch.size=32", "data.val_per_object=3",
     "data.batch_size=16", "data.steps_per_epoch=3", "trainer.max_epochs=1", "trainer.enable_progress_bar=false",
+    "retrieval.pose_refine=none",
 ]
 
 

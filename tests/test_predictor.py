@@ -582,3 +582,37 @@ def test_cli_shows_the_predictors_warnings_on_stderr_once_even_when_it_fails(mon
         main([f"run_dir={tmp_path}", f"image={tmp_path / 'rgb.png'}", "K=[60,60,32,24]", "bbox=[1,2,3,4]"])
     assert not any(issubclass(x.category, PredictorWarning) for x in w)  # those went to stderr, once
     assert capsys.readouterr().err.count("tripose.predict: warning: twice") == 1
+
+
+def test_refined_predictions_say_so_and_keep_the_coarse_pose(runs):
+    """refine=colour: each answer is refined against the image, says so, carries its score and
+    retrieval's own pose; refine=none leaves retrieval's answer as it was. On the toy renders the
+    refined pose is no farther from the truth than a few degrees beyond retrieval's."""
+    _, rgb, cache = runs
+    coarse = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"], pose_refine="none")
+    fine = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"], pose_refine="colour")
+    assert coarse.meshes is not None and len(coarse.meshes) == 2
+    view, bbox, obj, R, X = _scene(coarse, 3)
+    a = coarse.predict(view.rgb, LINEMOD_K, bbox=bbox)
+    b = fine.predict(view.rgb, LINEMOD_K, bbox=bbox)
+    assert not a.refined and a.score is None and "score" not in a.to_dict()
+    assert b.refined and np.isfinite(b.score) and b.coarse["R"] == a.R and b.coarse["t"] == a.t
+    d = b.to_dict()
+    assert d["refined"] is True and set(d["coarse"]) == {"obj", "name", "quaternion", "R", "t"}
+    assert np.allclose(np.array(b.R), quaternion_to_matrix(np.array(b.quaternion)), atol=1e-6)
+    err = lambda p: np.degrees(quaternion_angle_np(np.array(p.quaternion), matrix_to_quaternion(R)))  # noqa: E731
+    assert b.obj == obj and err(b) < err(a) + 5.0, (err(a), err(b))
+    assert fine.refine_seconds > 0
+
+
+def test_refinement_refuses_what_it_cannot_do(runs):
+    _, rgb, cache = runs
+    p = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"], pose_refine="depth")
+    view, bbox, *_ = _scene(p, 3)
+    with pytest.raises(ValueError, match="refine=depth needs a depth image"):
+        p.predict(view.rgb, LINEMOD_K, bbox=bbox)
+    with pytest.raises(ValueError, match="refine must be one of"):
+        Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"], pose_refine="icp")
+    q = Predictor.from_run(rgb, overrides=[f"paths.cache_dir={cache}"], pose_refine="none")
+    with pytest.raises(ValueError, match="needs the objects' meshes"):
+        Predictor(q.net, q.fmt, q.db, q.names, q.size, crop=q.crop, pose_refine="colour")

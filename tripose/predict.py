@@ -1,7 +1,8 @@
 """Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
 
 ``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
-bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]``
+bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]
+[draw=<out.png>]``
 
 ``bbox`` and ``center`` may also be lists of them (``bbox=[[...],[...]]``). ``K`` may also be the
 3x3 matrix or its 9 entries row by row. ``camera`` is a BOP ``camera.json`` (fx, fy, cx, cy,
@@ -9,7 +10,9 @@ depth_scale); a depth PNG's values times ``depth_scale`` are metres (BOP's camer
 millimetres per unit, which is read as such). ``image`` is any colour image file, read as RGB
 (:func:`read_rgb`). Detections are matched as the run's test was (its ``retrieval`` group); ``k``
 answers per detection, the best and its alternatives (default: the run's ``retrieval.k``, at
-least 5). Warnings (:class:`tripose.predictor.PredictorWarning` and the image's) go to stderr.
+least 5). ``draw`` writes the image with each detection's predicted outline, axes and name drawn
+over it (:mod:`tripose.analysis.overlay`). Warnings (:class:`tripose.predictor.PredictorWarning` and
+the image's) go to stderr.
 """
 from __future__ import annotations
 
@@ -19,16 +22,23 @@ import json
 import sys
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import yaml
 
+if TYPE_CHECKING:
+    import trimesh
+
 KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
-        "detections", "image_id", "scene_id", "ensemble")
+        "detections", "image_id", "scene_id", "ensemble", "draw", "refine")
+#: ``refine=``: how each pose is refined against the image (:mod:`tripose.refine`).
+REFINE = ("auto", "colour", "depth", "none")
 USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
                       bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>]
-                      [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]]
+                      [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]] [draw=<out.png>]
+                      [refine=auto|colour|depth|none]
        tripose-predict ... detections=<BOP detections.json> image_id=<n> [scene_id=<n>]   (instead of bbox)
        (or python -m tripose.predict ...)
 
@@ -41,10 +51,14 @@ camera.json. depth_scale is metres per stored depth unit (0.001: millimetres, th
 bbox is [x,y,width,height] in pixels, not corners [x1,y1,x2,y2]. bbox and center may be lists of
 them (bbox=[[...],[...]]): a frame's detections in one call. A box running a little past the
 image border is clipped to it; one with less than half of its area inside is refused.
+refine: each pose refined against the image (the contour against its colours, then with depth ICP
+against the depth image); default the run's retrieval.pose_refine (auto: depth when depth= is
+given, else colour). Each answer says whether it was refined, its score and its coarse pose.
 detections takes the boxes of one image (image_id, and scene_id where image ids repeat across
 scenes) from a BOP default-detection file; each answer then carries the detector's score and
 category_id. ensemble joins other runs (e.g. other seeds of the same recipe): their best
-checkpoints' descriptors are matched beside the run's.
+checkpoints' descriptors are matched beside the run's. draw writes the image (.png or .jpg) with
+each detection's predicted outline, axes (x red, y green, z blue) and object name drawn over it.
 Example: tripose-predict run_dir=outputs/lmo_colour/runs/<time> image=000003.png \\
            camera=lmo/camera.json bbox=[287,149,48,59]"""
 
@@ -64,7 +78,7 @@ def parse(argv: list[str]) -> dict:
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
         out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device", "detections",
-                                                 "ensemble") else v
+                                                 "ensemble", "draw") else v
     for req in ("run_dir", "image"):
         if req not in out:
             raise SystemExit(f"tripose.predict: {req}=... is required")
@@ -77,6 +91,13 @@ def parse(argv: list[str]) -> dict:
             raise SystemExit("tripose.predict: detections=<file> needs image_id=<n> (and scene_id=<n> where image ids repeat)")
     elif "bbox" not in out and "center" not in out:
         raise SystemExit("tripose.predict: give bbox=[x,y,w,h] (or center=[u,v] with a depth image, or detections=<file>)")
+    if "draw" in out:  # before the run loads: a wrong name should not cost a prediction
+        from tripose.analysis.overlay import check_image_path
+
+        try:
+            check_image_path(out["draw"])
+        except ValueError as e:
+            raise SystemExit(f"tripose.predict: draw={e}") from None
     return out
 
 
@@ -178,6 +199,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     extra = None
     if "detections" in args:
         args["bbox"], extra = detection_boxes(args)
+    refine = args.get("refine")
+    if refine is not None and refine not in REFINE:
+        raise SystemExit(f"tripose.predict: refine={refine}: must be one of {', '.join(REFINE)}")
     K, scale = intrinsics(args)
     rgb = read_rgb(args["image"])
     depth = None
@@ -195,7 +219,11 @@ def main(argv: list[str] | None = None) -> list[dict]:
             warnings.simplefilter("always", PredictorWarning)  # each shown; the Predictor gives its own once
             with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
                 p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
-                                       device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")))
+                                       device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")),
+                                       pose_refine=None if refine is None else str(refine))
+                if "draw" in args and getattr(p, "meshes", None) is None:
+                    raise SystemExit(f"tripose.predict: draw={args['draw']}: this run's meshes are not available "
+                                     "(the Predictor holds no object models), so no pose can be drawn: run without draw=")
                 out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
@@ -212,8 +240,33 @@ def main(argv: list[str] | None = None) -> list[dict]:
     res = [_rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
     if extra is not None:  # the detector's own fields beside tripose's answer
         res = [{**r, "detector": e} for r, e in zip(res, extra)]
+    if "draw" in args:
+        draw(args["draw"], rgb, K, p.meshes, [o.to_dict() for o in (out if isinstance(out, list) else [out])])
     print(json.dumps(res if isinstance(out, list) else res[0]))
     return res
+
+
+def draw(path: str, rgb: np.ndarray, K: np.ndarray, meshes: list[trimesh.Trimesh], predictions: list[dict]) -> None:
+    """Writes ``rgb`` with each prediction's outline, axes and name (" refined" where it was) drawn
+    over it, each in a colour of its own.
+
+    Args:
+        path: the image file; rgb: (H, W, 3) uint8; K: (3, 3).
+        meshes: trimesh meshes by object index, metres, in the predictions' object frame.
+        predictions: dicts with obj, name, R (3, 3), t (3,), and optionally refined.
+    """
+    from tripose.analysis.overlay import colours, draw_pose, save_image
+
+    img = rgb
+    for d, colour in zip(predictions, colours(len(predictions))):
+        mesh = meshes[d["obj"]]
+        label = d["name"] + (" refined" if d.get("refined") is True else "")
+        img = draw_pose(img, K, mesh.vertices, mesh.faces, np.asarray(d["R"]), np.asarray(d["t"]), colour, label=label)
+    try:
+        save_image(img, path)
+    except OSError as e:
+        raise SystemExit(f"tripose.predict: draw={path}: cannot write it ({e})") from None
+    print(f"tripose.predict: drew {len(predictions)} detection(s) on {path}", file=sys.stderr)
 
 
 def _rounded(x, digits: int = 6):

@@ -18,6 +18,7 @@ image is ``Rc^T R_template``.
 from __future__ import annotations
 
 import math
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -39,6 +40,10 @@ from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
 from tripose.retrieval.embed import embed
 from tripose.retrieval.index import Index
 from tripose.retrieval.match import Matches, match, merge_rolled
+from tripose.refine.colour import ColourImage
+from tripose.refine.depth import refine_depth
+from tripose.refine.model import RefineModel
+from tripose.refine.refiner import Hypothesis, PoseRefiner, check_mode, expand
 from tripose.retrieval.verify import response_maps, verify
 
 #: How far, as a factor either way, a measured depth may lie outside the run's training distances
@@ -56,6 +61,9 @@ BOX_FACTOR = 20.0
 #: before a warning: calibrated cameras are within a few percent (LineMOD 1.6%); a transposed
 #: 640x480 image moves it 18% (85 px of 480), a K of another resolution more.
 PRINCIPAL_POINT_TOL = 0.15
+#: ``refine=auto``: the refinement used without depth and with it (measured on LM-O's tune crops
+#: and rendered RGB-D scenes: docs/refinement.md).
+AUTO_REFINE = {"colour": "colour", "depth": "depth"}
 
 
 class PredictorWarning(UserWarning):
@@ -73,6 +81,9 @@ class Prediction:
         R: (3, 3) rotation matrix of ``quaternion``; t: (3,) object centre in the camera, metres.
         distance: squared descriptor distance to the best template (lower = more confident).
         alternatives: the other top-k answers, each a dict with obj, name, quaternion, distance.
+        refined: whether the pose was refined against the image (:mod:`tripose.refine`); then
+            ``score`` is the refinement's (higher = better, :class:`tripose.refine.refiner.Refined`)
+            and ``coarse`` retrieval's own answer before it (obj, name, quaternion, R, t).
     """
 
     obj: int
@@ -82,10 +93,16 @@ class Prediction:
     t: list[float]
     distance: float
     alternatives: list[dict] = field(default_factory=list)
+    refined: bool = False
+    score: float | None = None
+    coarse: dict | None = None
 
     def to_dict(self) -> dict:
-        return {"obj": self.obj, "name": self.name, "quaternion": self.quaternion, "R": self.R, "t": self.t,
-                "distance": self.distance, "alternatives": self.alternatives}
+        out = {"obj": self.obj, "name": self.name, "quaternion": self.quaternion, "R": self.R, "t": self.t,
+               "distance": self.distance, "refined": self.refined, "alternatives": self.alternatives}
+        if self.refined:
+            out.update(score=self.score, coarse=self.coarse)
+        return out
 
 
 def template_boxes(db: SampleSet, cube: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -143,6 +160,13 @@ class Predictor:
             were rendered at (``data.distance_jitter``): with the templates' distances, the run's
             training distances, against which a measured depth or an estimated distance far
             outside is refused (:data:`DEPTH_FACTOR`, :data:`BOX_FACTOR`).
+        meshes: per object index, its mesh (metres, the object frame of the poses; None: none),
+            for refinement and for drawings.
+        pose_refine: how each pose is refined against the image (:data:`tripose.refine.refiner.MODES`):
+            ``colour``, ``depth`` (ICP against the depth image after the colour step; needs depth),
+            ``none``, or ``auto`` (:data:`AUTO_REFINE`: what measurably helps, by the input).
+        hypotheses: retrieval's answers refined per detection (the best and its nearest
+            alternatives), the best also rolled in-plane by ``rolls`` degrees.
     """
 
     def __init__(
@@ -151,9 +175,19 @@ class Predictor:
         crop: str = "centre", box_scale: float = 1.2, vote: bool = False, device: str = "cpu",
         aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
         verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0), verify_shift: int = 1,
-        cache_dir: str | None = None, distance_jitter: float = 0.1,
+        cache_dir: str | None = None, distance_jitter: float = 0.1, meshes: Sequence | None = None,
+        pose_refine: str = "none", hypotheses: int = 3, rolls: Sequence[float] = (-15.0, 15.0),
     ) -> None:
         from tripose.run.runtime import resolve_device
+
+        if pose_refine != "auto":
+            check_mode(pose_refine)
+        if pose_refine != "none" and meshes is None:
+            raise ValueError(f"refine={pose_refine} needs the objects' meshes: give meshes=, or refine=none")
+        self.meshes = None if meshes is None else list(meshes)
+        self.pose_refine, self.hypotheses, self.rolls = pose_refine, max(1, int(hypotheses)), tuple(float(a) for a in rolls)
+        self._refiner: PoseRefiner | None = None
+        self.refine_seconds = 0.0  # spent refining, over this Predictor's life (the benchmarks' split)
 
         check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
@@ -202,7 +236,8 @@ class Predictor:
 
     @classmethod
     def from_run(cls, run_dir: str | Path, ckpt: str = "best", overrides: Sequence[str] = (), k: int | None = None,
-                 refine: bool | None = None, device: str = "auto", ensemble: Sequence[str | Path] = ()) -> "Predictor":
+                 refine: bool | None = None, device: str = "auto", ensemble: Sequence[str | Path] = (),
+                 pose_refine: str | None = None) -> "Predictor":
         """Loads a run (config, checkpoint weights) and prepares its templates (cached renders).
 
         Detections are matched as the run's test was (its ``retrieval`` group: ``k``, ``refine``,
@@ -212,6 +247,8 @@ class Predictor:
         A run trained with ``members=K`` brings its members; ``ensemble``: other trained runs (e.g.
         other seeds) whose best checkpoints' descriptors join too
         (:func:`tripose.run.folders.load_ensemble`); each query then runs every network.
+        ``pose_refine``: how poses are refined against the image (the class's argument; default
+        the run's ``retrieval.pose_refine``); the objects' meshes come from the run's data source.
         """
         from tripose.run.builders import build_datamodule, retrieval_settings
         from tripose.run.folders import (
@@ -237,7 +274,8 @@ class Predictor:
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
                    inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
                    verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift, cache_dir=dm.cache_dir,
-                   distance_jitter=float(cfg.data.get("distance_jitter", 0.1)))
+                   distance_jitter=float(cfg.data.get("distance_jitter", 0.1)), meshes=dm.objects.meshes(),
+                   pose_refine=str(r.get("pose_refine", "auto")) if pose_refine is None else pose_refine)
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:
@@ -430,7 +468,51 @@ class Predictor:
         else:
             out = [self._one(view, K, None if boxes is None else boxes[i], None if centres is None else centres[i], depth)
                    for i in range(n)]
+        mode = self.refine_mode(depth)
+        if mode != "none":
+            t0 = time.perf_counter()
+            image = ColourImage(np.ascontiguousarray(rgb))  # quantised once for the frame's detections
+            out = [self._refined(p, image, K, depth, mode) for p in out]
+            self.refine_seconds += time.perf_counter() - t0
         return out if many else out[0]
+
+    def refine_mode(self, depth: np.ndarray | None) -> str:
+        """The refinement a detection gets: ``pose_refine``, ``auto`` resolved by whether depth was
+        given (:data:`AUTO_REFINE`)."""
+        if self.pose_refine == "auto":
+            return AUTO_REFINE["depth" if depth is not None else "colour"]
+        if self.pose_refine == "depth" and depth is None:
+            raise ValueError("refine=depth needs a depth image: give depth=, or refine=colour")
+        return self.pose_refine
+
+    @property
+    def refiner(self) -> PoseRefiner:
+        """The objects' surface models, made at the first refinement (about 0.1 s an object)."""
+        if self._refiner is None:
+            if self.meshes is None:
+                raise ValueError("refinement needs the objects' meshes (Predictor(meshes=...)); or refine=none")
+            models = [None if m is None else RefineModel.from_mesh(m) for m in self.meshes]
+            self._refiner = PoseRefiner(models, refine_depth)
+        return self._refiner
+
+    def _refined(self, p: Prediction, image: ColourImage, K: np.ndarray, depth: np.ndarray | None,
+                 mode: str) -> Prediction:
+        """``p`` with its pose refined: retrieval's best answer and its nearest alternatives (with
+        the best's translation), the best also rolled in-plane; the best refined hypothesis answers."""
+        t = np.asarray(p.t, np.float64)
+        hyps = [Hypothesis(p.obj, np.asarray(p.R, np.float64), t, 0)]
+        for j, a in enumerate(p.alternatives[: self.hypotheses - 1]):
+            hyps.append(Hypothesis(int(a["obj"]), quaternion_to_matrix(np.asarray(a["quaternion"], np.float64)), t, j + 1))
+        hyps = expand(hyps, self.rolls)
+        for h in hyps:
+            self.refiner.check(h.obj, self.names[h.obj])
+        r = self.refiner.refine(image, K, hyps, depth, mode)
+        if not np.isfinite(r.score):  # no hypothesis could be drawn in the image: retrieval's answer stands
+            return p
+        coarse = {"obj": p.obj, "name": p.name, "quaternion": p.quaternion, "R": p.R, "t": p.t}
+        return Prediction(obj=r.obj, name=self.names[r.obj], quaternion=matrix_to_quaternion(r.R).tolist(),
+                          R=r.R.tolist(), t=[float(c) for c in r.t], distance=p.distance, alternatives=p.alternatives,
+                          refined=True, score=r.score, coarse=coarse)
 
     @staticmethod
     def _clip_box(box, w: int, h: int) -> list[float]:

@@ -69,3 +69,7 @@ retrieval:
   verify_k: 50
   verify_rolls: [-10, -5, 5, 10]
   verify_shift: 1
+  # Each 6D pose (the Predictor, tripose-predict, tripose-evaluate export=bop) refined against the
+  # image (tripose.refine): colour (the contour against the image's colours) | depth (then ICP
+  # against the depth image) | none | auto (depth when a depth image is given, else colour).
+  pose_refine: auto

@@ -362,6 +362,10 @@ def validate_retrieval(cfg: DictConfig) -> None:
     shift = r.get("verify_shift", 1)
     if isinstance(shift, bool) or not isinstance(shift, int) or not 0 <= shift <= 4:
         raise ConfigError(f"retrieval.verify_shift must be an integer 0..4 (pixels a template may move), got {shift!r}")
+    pose_refine = r.get("pose_refine", "auto")
+    if pose_refine not in ("auto", "colour", "depth", "none"):
+        raise ConfigError(f"retrieval.pose_refine must be auto, colour, depth or none (how each pose is refined against "
+                          f"the image), got {pose_refine!r}")
     if verify is not None:
         # The verification picks the object and the pose itself, rolls included: the descriptor's
         # own refinements would be overwritten or would compete with it.
