@@ -166,3 +166,17 @@ def test_behind_the_camera_scores_minus_infinity(block):
     rgb, R, _ = views[0]
     fit = refine_colour(model, ColourImage(rgb), K, R, np.array([0.0, 0.0, -1.0]))
     assert fit.score == -np.inf and fit.iterations == 0
+
+
+def test_unknown_refinement_is_refused_up_front(tmp_path):
+    """refine=icp in tripose-predict, retrieval.pose_refine=icp in a config: refused by name
+    before any run, image or template is read."""
+    from tests.conftest import compose
+    from tripose.predict import main
+    from tripose.run.config import ConfigError, validate
+
+    with pytest.raises(SystemExit, match=r"refine=icp: must be one of auto, colour, depth, none"):
+        main([f"run_dir={tmp_path / 'nowhere'}", f"image={tmp_path / 'none.png'}", "K=[572,573,325,242]",
+              "bbox=[1,2,3,4]", "refine=icp"])
+    with pytest.raises(ConfigError, match=r"retrieval.pose_refine must be auto, colour, depth or none"):
+        validate(compose(["retrieval.pose_refine=icp"]))

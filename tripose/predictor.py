@@ -166,7 +166,9 @@ class Predictor:
             ``colour``, ``depth`` (ICP against the depth image after the colour step; needs depth),
             ``none``, or ``auto`` (:data:`AUTO_REFINE`: what measurably helps, by the input).
         hypotheses: retrieval's answers refined per detection (the best and its nearest
-            alternatives), the best also rolled in-plane by ``rolls`` degrees.
+            alternatives), the best also rolled in-plane by each of ``rolls`` degrees (none by
+            default: on LM-O's tune frames, acc_10 0.489 and acc_20 0.815 without them against 0.485
+            and 0.804 with +-15 deg, in a fifth less time; docs/refinement.md).
     """
 
     def __init__(
@@ -176,7 +178,7 @@ class Predictor:
         aspect_tol: float | None = None, inplane_tta: Sequence[float] = (), verify: str | None = None,
         verify_k: int = 50, verify_rolls: Sequence[float] = (-10.0, -5.0, 5.0, 10.0), verify_shift: int = 1,
         cache_dir: str | None = None, distance_jitter: float = 0.1, meshes: Sequence | None = None,
-        pose_refine: str = "none", hypotheses: int = 3, rolls: Sequence[float] = (-15.0, 15.0),
+        pose_refine: str = "none", hypotheses: int = 3, rolls: Sequence[float] = (),
     ) -> None:
         from tripose.run.runtime import resolve_device
 
@@ -356,9 +358,11 @@ class Predictor:
     def depth_unused(self) -> bool:
         """Whether a depth image changes nothing: colour channels cut on the box (``_boxes`` only
         seeds the cut's distance with it, and colour patches do not depend on that distance), the
-        translation then following from the box and the template. A colour run cut on the centre
-        (``data.crop=centre``) does use depth, for the distance."""
-        return not self.fmt.needs_depth and self.crop == "box"
+        translation then following from the box and the template, and no refinement against the
+        depth (``pose_refine`` none or colour; ``auto`` and ``depth`` refine a colour run's poses
+        with ICP against it). A colour run cut on the centre (``data.crop=centre``) does use depth,
+        for the distance."""
+        return not self.fmt.needs_depth and self.crop == "box" and self.pose_refine in ("none", "colour")
 
     # --- distances ----------------------------------------------------------------------------
     def _check_distance(self, z: float, what: str, factor: float, hint: str, near: float = 0.0) -> None:
@@ -498,7 +502,8 @@ class Predictor:
     def _refined(self, p: Prediction, image: ColourImage, K: np.ndarray, depth: np.ndarray | None,
                  mode: str) -> Prediction:
         """``p`` with its pose refined: retrieval's best answer and its nearest alternatives (with
-        the best's translation), the best also rolled in-plane; the best refined hypothesis answers."""
+        the best's translation), the best also rolled in-plane by ``rolls``; the best refined
+        hypothesis answers."""
         t = np.asarray(p.t, np.float64)
         hyps = [Hypothesis(p.obj, np.asarray(p.R, np.float64), t, 0)]
         for j, a in enumerate(p.alternatives[: self.hypotheses - 1]):

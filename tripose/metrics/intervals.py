@@ -21,7 +21,9 @@ Z95: float = 1.959963984540054
 #: The rates of :func:`tripose.metrics.pose.retrieval_metrics` that get an interval: the
 #: classification rate over ``n``, ``acc_<t>`` over the correctly classified, ``acc_<t>_all``
 #: over ``n`` (each also ``_sym``).
-_RATE = re.compile(r"^(?P<prefix>[^/]+)/(?P<name>classification|acc_\d+(?P<all>_all)?(_sym)?)$")
+#: The rates given intervals: ``<prefix>/classification``, ``<prefix>/acc_<t>[_all]``, and the full
+#: poses' ``<prefix>/pose[_coarse]/acc_<t>_all`` of ``export=bop`` (after and before refinement).
+_RATE = re.compile(r"^(?P<prefix>[^/]+(?:/pose(?:_coarse)?)?)/(?P<name>classification|acc_\d+(?P<all>_all)?(_sym)?)$")
 
 
 def wilson(k: float, n: float, z: float = Z95) -> tuple[float, float]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from tripose.refine.colour import SCHEDULE, ColourImage, refine_colour
+from tripose.refine.colour import PRIOR, SCHEDULE, ColourImage, refine_colour
 from tripose.refine.model import RefineModel
 
 #: ``refine``: how a pose is refined. ``colour``: the contour against the image's colours;
@@ -82,12 +82,15 @@ class PoseRefiner:
         keep: hypotheses taken on past the coarse stage (by their coarse score): the fine stages
             cost two thirds of a refinement and rarely reorder hypotheses the coarse stage ranked
             far apart.
+        prior: the colour step's Tikhonov weights (:data:`tripose.refine.colour.PRIOR`).
     """
 
-    def __init__(self, models: Sequence[RefineModel | None], depth_refine=None, keep: int = 2) -> None:
+    def __init__(self, models: Sequence[RefineModel | None], depth_refine=None, keep: int = 2,
+                 prior: np.ndarray = PRIOR) -> None:
         self.models = list(models)
         self.depth_refine = depth_refine
         self.keep = max(1, int(keep))
+        self.prior = np.asarray(prior, np.float64)
 
     def check(self, obj: int, name: str = "") -> RefineModel:
         m = self.models[obj] if 0 <= obj < len(self.models) else None
@@ -121,12 +124,12 @@ class PoseRefiner:
             if self.depth_refine is None:
                 raise ValueError("refine=depth: this refiner has no depth step")
         models = [self.check(h.obj) for h in hyps]
-        coarse = [refine_colour(m, image, K, h.R, h.t, schedule=SCHEDULE[:1]) for m, h in zip(models, hyps)]
+        coarse = [refine_colour(m, image, K, h.R, h.t, schedule=SCHEDULE[:1], prior=self.prior) for m, h in zip(models, hyps)]
         order = sorted(range(len(hyps)), key=lambda i: -coarse[i].score)[: self.keep]
         best, scores = None, [float(c.score) for c in coarse]
         for i in sorted(order):
             h, m = hyps[i], models[i]
-            fit = refine_colour(m, image, K, coarse[i].R, coarse[i].t, schedule=SCHEDULE[1:])
+            fit = refine_colour(m, image, K, coarse[i].R, coarse[i].t, schedule=SCHEDULE[1:], prior=self.prior)
             R, t, score = fit.R, fit.t, fit.score
             if mode == "depth":
                 try:
@@ -139,3 +142,4 @@ class PoseRefiner:
                 best = Refined(h.obj, R, t, float(score), h, scores)
         best.scores = scores
         return best
+
