@@ -344,3 +344,25 @@ def test_a_run_saved_before_a_module_moved_still_composes(trained, tmp_path):
     cfg = compose_run(old, [f"paths.cache_dir={cache}"])
     assert cfg.noise._target_ == MOVED_TARGETS["tripose.augment.background.FractalNoise"]
     assert type(instantiate(cfg.noise)).__name__ == "FractalNoise"
+
+
+def test_a_training_runs_test_scores_refined_and_coarse_poses(tmp_path):
+    """test_poses=true: the run's test also estimates full 6D poses from the real frames' GT boxes,
+    refined (retrieval.pose_refine=colour) and not, into <run>/poses and its metrics.json, with
+    the gallery."""
+    from tests.bop_fixture import write_bop
+
+    root = tmp_path / "bop"
+    root.mkdir()
+    write_bop(root, num_objects=2, frames=8)
+    run = train_cli(tmp_path / "run", tmp_path / "cache", [
+        "data=linemod", f"data.root={root}", "data.min_visib=0.5", *TINY_REAL, "data.real_train_fraction=0.5",
+        "patch.channels=[rgb]", "data.steps_per_epoch=10", "test_poses=true", "retrieval.pose_refine=colour"])
+    m = json.loads((run / "metrics.json").read_text())
+    for key in ("test/bop/ar_mspd", "test/bop_coarse/ar_mspd", "test/pose/acc_10_all", "test/pose_coarse/acc_10_all",
+                "export/ms_per_detection", "export/refine_ms_per_detection"):
+        assert key in m, key
+    assert 0 <= m["test/bop/ar_mspd"] <= 1 and m["test/pose/n"] == m["test/n"]
+    assert m["export/refine_ms_per_detection"] > 0  # refinement ran
+    assert m["test/pose/acc_10_all_ci95"][0] <= m["test/pose/acc_10_all"] <= m["test/pose/acc_10_all_ci95"][1]
+    assert (run / "poses" / "gallery.png").is_file() and (run / "poses" / "tripose_bop-test.csv").is_file()

@@ -17,7 +17,7 @@ from tripose.run.builders import build_datamodule, build_module, build_trainer
 from tripose.run.config import validate
 from tripose.run.errors import RunFolderGuard, clear_failed, hydra_multirun, hydra_raises, one_line_errors, take_verbose_flag
 from tripose.run.folders import RunDirError, find_checkpoint
-from tripose.run.members import ensemble_figures, train_members
+from tripose.run.members import ensemble_figures, run_members, train_members
 from tripose.run.outputs import format_table, summary_line, write_descriptors
 from tripose.run.resume import resume_config
 from tripose.run.runtime import keep_freed_memory, release_freed_memory
@@ -80,6 +80,17 @@ def run(cfg: DictConfig) -> dict[str, float | list[float]]:
         metrics = {**ensemble_figures(cfg, dm, tested, members), **single}
         if several:
             metrics["time/members_s"] = time.perf_counter() - t2
+    if cfg.get("test_poses") and trainer.is_global_zero:
+        # Full 6D poses from the real test frames' GT boxes, refined (retrieval.pose_refine) and
+        # not, scored with BOP's errors: what tripose-evaluate export=bop gives, into <run>/poses.
+        from tripose.evaluate import evaluate
+
+        t3 = time.perf_counter()
+        tested = Path(best) if use_best else find_checkpoint(out_dir, "last")
+        members = [Path(m) for m in (run_members(out_dir) if several else [])]
+        poses = evaluate(cfg, tested, out_dir / "poses", export="bop", members=members)
+        metrics.update({k: v for k, v in poses.items() if "/bop" in k or "/pose" in k or k.startswith("export/")})
+        metrics["time/poses_s"] = time.perf_counter() - t3
     metrics.update({
         "time/prepare_s": t_prep, "time/fit_s": t_fit, "train/epochs": float(trainer.current_epoch),
         "train/steps": float(trainer.global_step),

@@ -45,6 +45,10 @@ ema_decay: null
 early_stop_patience: null
 # Evaluate the best checkpoint (by callbacks.model_checkpoint.monitor) on the test set after training.
 test_best: true
+# After the test, full 6D poses from a real BOP test set's GT boxes (retrieval.pose_refine'd and
+# not), scored with BOP's errors into <run>/poses and metrics.json (*/bop/*, */pose/*), as
+# tripose-evaluate export=bop gives them: true in the LM-O presets; a few minutes on 2 cores.
+test_poses: false
 # Template matching at evaluation (tripose.retrieval): the paper's 1-NN by default. `refine`
 # averages the top-k same-object rotations near the top-1 (can beat the template grid).
 retrieval:

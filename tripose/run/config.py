@@ -152,6 +152,12 @@ def validate(cfg: DictConfig) -> None:
         check_channels(list(cfg.patch.channels))
     except ValueError as e:
         raise ConfigError(str(e)) from None
+    poses = cfg.get("test_poses", False)
+    if not isinstance(poses, bool):
+        raise ConfigError(f"test_poses must be true or false, got {poses!r}")
+    if poses and not str((cfg.data.get("objects") or {}).get("_target_", "")).endswith("BopObjects"):
+        raise ConfigError(f"test_poses=true scores full 6D poses on a BOP source's real test frames (data=linemod or "
+                          f"data=bop), not data={cfg.data.get('name')}: set test_poses=false")
     if cfg.patch.get("rgb_norm", "patch") not in RGB_NORMS:
         raise ConfigError(f"patch.rgb_norm must be one of {list(RGB_NORMS)}, got {cfg.patch.rgb_norm!r}")
     if not 0 <= _number(cfg, "augment.inplane_deg") <= 180:

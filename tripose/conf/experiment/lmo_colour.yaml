@@ -46,3 +46,5 @@ retrieval:
   # 20, 0.619 at 100), classification 0.948 against 0.955 (docs/real-photos.md, "Tune and report").
   verify_k: 30
   verify_rolls: [-10, -5, 5, 10]
+# The test also estimates and scores full 6D poses (BOP errors before and after refinement).
+test_poses: true

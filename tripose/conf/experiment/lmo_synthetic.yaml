@@ -52,3 +52,5 @@ retrieval:
   verify: edges
   verify_k: 50
   verify_rolls: [-10, -5, 5, 10]
+# The test also estimates and scores full 6D poses (BOP errors before and after refinement).
+test_poses: true
