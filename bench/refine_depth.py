@@ -34,7 +34,8 @@ import trimesh
 from tripose.data.bop import BopObjects
 from tripose.geometry.camera import look_at_rotation
 from tripose.metrics.bop_errors import ADD_TAU, add, adi
-from tripose.refine.depth import depth_sigma, refine_depth
+from tripose.augment.sensor import kinect_like
+from tripose.refine.depth import refine_depth
 from tripose.refine.model import RefineModel
 
 LMO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "lmo"
@@ -129,16 +130,7 @@ def render_scene(renderer, meshes: list[trimesh.Trimesh], radii: list[float], i:
     depth = np.min(layers, axis=0)
     hidden = 1 - (mask & (obj <= depth)).sum() / mask.sum()
     depth[~np.isfinite(depth)] = 0
-    # Kinect-like: axial noise, most pixels along depth discontinuities lost, 1% at random.
-    valid = depth > 0
-    depth[valid] += rng.normal(size=int(valid.sum())) * depth_sigma(depth[valid])
-    pad = np.pad(depth, 1, mode="edge")
-    jump = np.zeros_like(depth, bool)
-    for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
-        jump |= np.abs(pad[dy:dy + H, dx:dx + W] - depth) > 0.02
-    jump = np.pad(jump, 1)
-    edge = jump[1:-1, 1:-1] | jump[:-2, 1:-1] | jump[2:, 1:-1] | jump[1:-1, :-2] | jump[1:-1, 2:]
-    depth[(edge & (rng.random(depth.shape) < 0.7)) | (rng.random(depth.shape) < 0.01)] = 0
+    depth = kinect_like(depth, rng)  # axial noise, most pixels along depth jumps lost, 1% at random
     return depth.astype(np.float32), float(hidden)
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from tripose.refine.depth import DepthFit, depth_sigma, refine_depth
+from tripose.augment.sensor import kinect_like
+from tripose.refine.depth import DepthFit, refine_depth
 from tripose.refine.model import RefineModel
 
 from .conftest import SHARED_DATA
@@ -86,16 +87,7 @@ def render_scene(renderer, mesh: trimesh.Trimesh, R: np.ndarray, t: np.ndarray, 
     depth[~np.isfinite(depth)] = 0
     if not noise:
         return Scene(depth=depth.astype(np.float32), R=R, t=t, occluded=1 - seen.sum() / mask.sum())
-    valid = depth > 0
-    depth[valid] += rng.normal(size=int(valid.sum())) * depth_sigma(depth[valid])
-    # Kinect-like holes: a structured-light sensor loses most pixels along depth discontinuities.
-    pad = np.pad(depth, 1, mode="edge")
-    jump = np.zeros_like(depth, bool)
-    for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
-        jump |= np.abs(pad[dy:dy + H, dx:dx + W] - depth) > 0.02
-    jump = np.pad(jump, 1)
-    edge = jump[1:-1, 1:-1] | jump[:-2, 1:-1] | jump[2:, 1:-1] | jump[1:-1, :-2] | jump[1:-1, 2:]
-    depth[(edge & (rng.random(depth.shape) < 0.7)) | (rng.random(depth.shape) < 0.01)] = 0
+    depth = kinect_like(depth, rng)  # axial noise, most pixels along depth jumps lost, 1% at random
     return Scene(depth=depth.astype(np.float32), R=R, t=t, occluded=1 - seen.sum() / mask.sum())
 
 

@@ -83,7 +83,7 @@ def run(cfg: DictConfig) -> dict[str, float | list[float]]:
     if cfg.get("test_poses") and trainer.is_global_zero:
         # Full 6D poses from the real test frames' GT boxes, refined (retrieval.pose_refine) and
         # not, scored with BOP's errors: what tripose-evaluate export=bop gives, into <run>/poses.
-        from tripose.evaluate import evaluate
+        from tripose.run.evaluation import evaluate
 
         t3 = time.perf_counter()
         tested = Path(best) if use_best else find_checkpoint(out_dir, "last")
