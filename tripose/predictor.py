@@ -36,14 +36,14 @@ from tripose.data.samples import SampleSet
 from tripose.data.view import View
 from tripose.geometry.camera import as_intrinsics, ray_to_axis_rotation, translation_from_template
 from tripose.geometry.quaternion import matrix_to_quaternion, quaternion_to_matrix, rotate_pose
-from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
-from tripose.retrieval.embed import embed
-from tripose.retrieval.index import Index
-from tripose.retrieval.match import Matches, match, merge_rolled
 from tripose.refine.colour import ColourImage
 from tripose.refine.depth import refine_depth
 from tripose.refine.model import RefineModel
 from tripose.refine.refiner import Hypothesis, PoseRefiner, check_mode, expand
+from tripose.retrieval.aspect import box_log_aspect, rolled_mask_shapes
+from tripose.retrieval.embed import embed
+from tripose.retrieval.index import Index
+from tripose.retrieval.match import Matches, match, merge_rolled
 from tripose.retrieval.verify import response_maps, verify
 
 #: How far, as a factor either way, a measured depth may lie outside the run's training distances

@@ -59,9 +59,15 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
     the test instances are the targets, and every estimate of that object, a misrecognised
     crop's included, competes for them by its score.
 
+    The poses are refined as ``retrieval.pose_refine`` says (:mod:`tripose.refine`); retrieval's
+    own poses (a Prediction's ``coarse``) are scored beside them.
+
     Returns:
         ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)) with their 95%
-        intervals (a bootstrap over frames), also over the ``tune/bop`` and ``report/bop`` frames.
+        intervals (a bootstrap over frames), also over the ``tune/bop`` and ``report/bop`` frames;
+        the same of retrieval's poses as ``<prefix>/bop_coarse/...``; with GT boxes,
+        ``<prefix>/pose[_coarse]/acc_{5,10,20}_all`` and ``median_angle_err`` (:func:`_accuracies`);
+        ``export/ms_per_detection`` and ``export/refine_ms_per_detection``. Writes ``gallery.png``.
     """
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
     if info is None or not isinstance(objects, BopObjects):
