@@ -180,3 +180,31 @@ def test_unknown_refinement_is_refused_up_front(tmp_path):
               "bbox=[1,2,3,4]", "refine=icp"])
     with pytest.raises(ConfigError, match=r"retrieval.pose_refine must be auto, colour, depth or none"):
         validate(compose(["retrieval.pose_refine=icp"]))
+
+
+def test_on_real_lmo_crops_the_median_error_falls():
+    """On LM-O's real tune crops (visib >= 0.7, 24 of them), GT poses turned 10 deg and moved
+    1 cm: the colour step brings the median rotation error below the start's (measured on 60
+    crops: 10 -> 5.8 deg, 83% improved; docs/refinement.md)."""
+    if not (LMO / "models" / "models_info.json").is_file():
+        pytest.skip("needs ../shared/data/lmo")
+    from tripose.data.bop import BopObjects
+    from tripose.data.tune_split import frame_positions, frame_role
+
+    objs = BopObjects(LMO, min_visib=0.7)
+    models = [RefineModel.from_mesh(m) for m in objs.meshes()]
+    pos = frame_positions(objs.frames())
+    inst = [i for i in objs.instances() if frame_role(pos[(i[0], i[1])]) == "tune"]
+    rng = np.random.default_rng(0)
+    before, after = [], []
+    for i in rng.choice(len(inst), size=24, replace=False):
+        s, f, o, R, t, _ = inst[i]
+        rgb, _, K_f, _ = objs.read_frame(s, f)
+        u, _, vt = np.linalg.svd(R)  # LM-O's stored rotations are orthonormal to 3 digits only
+        R = u @ vt
+        tc = t + R @ objs.centre(objs.obj_ids[o])
+        R0, t0 = perturbed(R, tc, 10.0, 0.01, rng)
+        fit = refine_colour(models[o], ColourImage(rgb), K_f, R0, t0)
+        before.append(angle(R0, R))
+        after.append(angle(fit.R, R))
+    assert np.median(after) < np.median(before) - 2.0, (np.median(before), np.median(after))
