@@ -139,8 +139,9 @@ def test_expand_rolls_the_best():
     hs = expand([h, Hypothesis(1, np.eye(3), np.array([0.0, 0.0, 1.0]), 1)], (-15.0, 15.0))
     assert [x.roll for x in hs] == [0.0, 0.0, -15.0, 15.0]
     assert angle(hs[3].R, np.eye(3)) == pytest.approx(15.0)
-    # A roll about the ray through the centre keeps the centre's projection.
-    assert np.allclose(hs[3].R @ np.array([0, 0, 1.0]) * 0 + hs[3].t, h.t)
+    # A roll turns about the ray through the centre: the centre stays, the ray is its axis.
+    assert np.allclose(hs[3].t, h.t)
+    assert np.allclose((hs[3].R @ h.R.T) @ h.t, h.t)
 
 
 def test_bad_input(block):

@@ -496,7 +496,7 @@ class Predictor:
             if self.meshes is None:
                 raise ValueError("refinement needs the objects' meshes (Predictor(meshes=...)); or refine=none")
             models = [None if m is None else RefineModel.from_mesh(m) for m in self.meshes]
-            self._refiner = PoseRefiner(models, refine_depth)
+            self._refiner = PoseRefiner(models, refine_depth, names=self.names)
         return self._refiner
 
     def _refined(self, p: Prediction, image: ColourImage, K: np.ndarray, depth: np.ndarray | None,
@@ -509,8 +509,6 @@ class Predictor:
         for j, a in enumerate(p.alternatives[: self.hypotheses - 1]):
             hyps.append(Hypothesis(int(a["obj"]), quaternion_to_matrix(np.asarray(a["quaternion"], np.float64)), t, j + 1))
         hyps = expand(hyps, self.rolls)
-        for h in hyps:
-            self.refiner.check(h.obj, self.names[h.obj])
         r = self.refiner.refine(image, K, hyps, depth, mode)
         if not np.isfinite(r.score):  # no hypothesis could be drawn in the image: retrieval's answer stands
             return p

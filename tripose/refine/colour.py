@@ -242,16 +242,16 @@ def refine_colour(model: RefineModel, image: ColourImage, K: np.ndarray, R: np.n
             xi = np.linalg.solve(A, b)
             kept = (energy, R, t, xi)
             R, t = cv2.Rodrigues(xi[:3])[0] @ R, t + xi[3:]
-    s = splat(model, K, R, t)
-    fit = _final(model, image, K, R, t, s, lines, half, done)
+    fit = _final(model, image, K, R, t, lines, half, done)
     if kept is not None and fit.score < kept[0]:  # the last step made it worse
         return ColourFit(kept[1], kept[2], kept[0], fit.lines, done)
     return fit
 
 
-def _final(model: RefineModel, image: ColourImage, K: np.ndarray, R: np.ndarray, t: np.ndarray, s: Splat | None,
+def _final(model: RefineModel, image: ColourImage, K: np.ndarray, R: np.ndarray, t: np.ndarray,
            lines: int, half: int, done: int) -> ColourFit:
     """The fit at (R, t) with its score (-inf when the silhouette has no contour in the image)."""
+    s = splat(model, K, R, t)
     if s is None:
         return ColourFit(R, t, -np.inf, 0, done)
     idx, uv, nrm = outline(s, lines)

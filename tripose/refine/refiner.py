@@ -83,19 +83,23 @@ class PoseRefiner:
             cost two thirds of a refinement and rarely reorder hypotheses the coarse stage ranked
             far apart.
         prior: the colour step's Tikhonov weights (:data:`tripose.refine.colour.PRIOR`).
+        names: the objects' names, by index, for the error of an object without a model.
     """
 
     def __init__(self, models: Sequence[RefineModel | None], depth_refine=None, keep: int = 2,
-                 prior: np.ndarray = PRIOR) -> None:
+                 prior: np.ndarray = PRIOR, names: Sequence[str] | None = None) -> None:
         self.models = list(models)
+        self.names = None if names is None else list(names)
         self.depth_refine = depth_refine
         self.keep = max(1, int(keep))
         self.prior = np.asarray(prior, np.float64)
 
-    def check(self, obj: int, name: str = "") -> RefineModel:
+    def check(self, obj: int) -> RefineModel:
+        """The model of object index ``obj``; ValueError naming the object when it has none."""
         m = self.models[obj] if 0 <= obj < len(self.models) else None
         if m is None:
-            raise ValueError(f"no mesh for object {name or obj}: it cannot be refined (refine=none)")
+            name = self.names[obj] if self.names is not None and 0 <= obj < len(self.names) else obj
+            raise ValueError(f"no mesh for object {name}: it cannot be refined (refine=none)")
         return m
 
     def refine(self, rgb: np.ndarray | ColourImage, K: np.ndarray, hyps: Sequence[Hypothesis],

@@ -151,7 +151,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
             scored.update(coarse_errors.scores(f"{role}/bop_coarse", mine))
             scored.update(_accuracies([c for c in crops if (c["scene"], c["frame"]) in mine], role))
     if crops:
-        write_gallery(objects, crops, out_dir / "gallery.png")
+        write_gallery(objects, p.meshes, crops, out_dir / "gallery.png")
     per = 1000 * seconds / max(detections_n, 1)
     log.info(f"export=bop: {per:.1f} ms per detection ({detections_n} detections, refine={p.refine_mode(None)} without depth)")
     return {"export/bop_rows": float(len(rows)), "export/ms_per_detection": per,
@@ -187,21 +187,21 @@ def _accuracies(crops: list[dict], prefix: str) -> dict[str, float]:
     return out
 
 
-def write_gallery(objects: BopObjects, crops: list[dict], path: Path, per_row: int = 4) -> Path:
+def write_gallery(objects: BopObjects, meshes: list, crops: list[dict], path: Path, per_row: int = 4) -> Path:
     """The best, median and worst crops by rotation error (``per_row`` each), with the GT (green)
-    and the estimated (magenta) model contours over them (:func:`tripose.analysis.overlay.pose_gallery`)."""
+    and the estimated (magenta) model contours over them (:func:`tripose.analysis.overlay.pose_gallery`);
+    ``meshes`` by object index, as the Predictor holds them."""
     from tripose.analysis.overlay import pose_gallery
 
     order = sorted(range(len(crops)), key=lambda i: (crops[i]["err"], i))
     mid = max(0, len(order) // 2 - per_row // 2)
     picks = list(dict.fromkeys(order[:per_row] + order[mid: mid + per_row] + order[-per_row:]))
-    meshes = dict(zip(objects.obj_ids, objects.meshes()))
     entries = []
     for i in picks:
         c = crops[i]
         rgb, _, K, _ = objects.read_frame(c["scene"], c["frame"])
         o, centre = c["obj_id"], objects.centre(c["obj_id"])
-        mesh = meshes[o]
+        mesh = meshes[objects.obj_ids.index(o)]
         # Poses of the centred mesh: BOP's t is the model origin's, in mm.
         t_gt = c["t_gt"] / 1000.0 + c["R_gt"] @ centre
         t_e = c["t_mm"] / 1000.0 + c["R"] @ centre
