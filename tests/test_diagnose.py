@@ -5,9 +5,11 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tests.conftest import ROOT
+from tripose.data.bop import BopObjects
 from tests.test_evaluate import train_cli
 
 from .bop_fixture import write_bop
@@ -38,8 +40,31 @@ def test_diagnose_writes_the_ladder(colour_run, tmp_path):
     result = json.loads((tmp_path / "d" / "ladder.json").read_text())
     rows = {r["input"]: r for r in result["rows"]}
     assert [r["input"] for r in result["rows"]] == ["grid oracle", "renders on black", "renders on real surroundings",
-                                    "... at photo brightness", "real crops"]
+                                    "... at photo brightness", "real crops", "real crops, refined"]
     assert result["n"] == 6 and "data.crop=box" in result["protocol"]
+    # The refined rung: the same 6 crops' full poses, refined on their frames (a colour run: colour).
+    assert "the refined rung: pose_refine=auto, GT boxes" in result["protocol"]
+    refined, before = rows["real crops, refined"], result["refined_before"]
+    assert set(before) == {"classification", "acc_10", "acc_20", "acc_40", "acc_20_all", "mean_angle_err", "acc_20_sym"}
+    assert set(refined) == set(before) | {"input"}
+    # The rung's figures are those of the refined poses written beside it: recomputed here from
+    # the BOP CSV against the fixture's GT (one test crop per frame).
+    objects = BopObjects(root, min_visib=0.5)
+    errs = []
+    for line in (tmp_path / "d" / "bop" / "tripose_bop-test.csv").read_text().splitlines()[1:]:
+        scene, frame, obj, _, R, _, _ = line.split(",")
+        R = np.array(R.split(), float).reshape(3, 3)
+        gts = [g for g in objects.frame_instances(int(scene), int(frame)) if g[0] == int(obj) and g[3] >= 0.5]
+        errs.append(min((np.degrees(np.arccos(np.clip((np.trace(R.T @ g[1]) - 1) / 2, -1, 1))) for g in gts),
+                        default=np.inf))
+    errs = np.array(errs)
+    assert len(errs) == 6
+    assert refined["classification"] == pytest.approx(np.isfinite(errs).mean())
+    assert refined["acc_20_all"] == pytest.approx((errs < 20).mean())
+    assert refined["mean_angle_err"] == pytest.approx(errs[np.isfinite(errs)].mean(), abs=0.01)
+    assert abs(refined["acc_20_all"] - refined["acc_20"] * refined["classification"]) < 1e-9
+    assert (tmp_path / "d" / "bop" / "gallery.png").stat().st_size > 1000
+    assert "| real crops, refined |" in (tmp_path / "d" / "ladder.md").read_text()
     oracle = rows["grid oracle"]
     assert oracle["classification"] == 1.0  # the oracle is told the object
     # The fixture's frames are renders on black, so the real crops are the renders on black but for

@@ -6,9 +6,12 @@ The run's config is composed again with the overrides on top (any BOP root: ``da
 data.root=<root> data.real_train_fraction=0``), its templates and real test crops prepared
 (cached), and the ladder of :mod:`tripose.analysis.ladder` measured on the test crops: the grid
 oracle, renders of the test poses on black, on the real surroundings, at photo brightness, and
-the real crops. Into ``out`` (default ``<run>/diagnose/<data.name>``) go ``ladder.md``,
-``ladder.json`` and ``worst_real_crops.png`` (the 32 worst real crops beside their matched
-template and the template nearest their GT pose).
+the real crops; on a BOP source whose ``retrieval.pose_refine`` is not ``none``, also the
+crops' full poses refined on their frames (the ``real crops, refined`` rung, as ``tripose-evaluate
+export=bop`` measures them; ``retrieval.pose_refine=none`` leaves it out). Into ``out`` (default
+``<run>/diagnose/<data.name>``) go ``ladder.md``, ``ladder.json`` and ``worst_real_crops.png`` (the
+32 worst real crops beside their matched template and the template nearest their GT pose), and
+for the refined rung ``bop/`` (the BOP results CSV and the gallery of the refined poses).
 """
 from __future__ import annotations
 
@@ -22,15 +25,17 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from tripose.analysis.ladder import ladder, rotations_of, worst_crops_figure
+from tripose.analysis.ladder import REFINED, ladder, refined_rung, rotations_of, worst_crops_figure
 from tripose.analysis.plots import save_png
 from tripose.data.atomic import write_json_atomic, write_text_atomic
+from tripose.data.bop import BopObjects
 from tripose.data.samples import PatchSpec, SampleSet
 from tripose.data.scene_set import build_scenes
 from tripose.data.sets import render_views
 from tripose.data.source import RealFrames
 from tripose.data.triplets import nearest_templates
 from tripose.retrieval.aspect import aspect_tolerance
+from tripose.run.bop_export import export_bop
 from tripose.run.builders import build_datamodule, retrieval_settings
 from tripose.run.config import validate
 from tripose.run.folders import cpu_bf16, load_ensemble, open_run, parse_run_args, run_cli
@@ -93,18 +98,31 @@ def diagnose(cfg: DictConfig, ckpt: Path, out_dir: Path, members: Sequence[Path]
     r = cfg.retrieval
     lad = ladder(net, dm.fmt, db, test, pose_renderer(meshes, patch), dm.names, dm.symmetries, cpu_bf16(cfg),
                  retrieval_settings(cfg), dm.cache_dir)
+    pose_refine = str(r.get("pose_refine", "auto"))
+    coarse = None
+    if pose_refine != "none" and isinstance(dm.objects, BopObjects):
+        # The same crops' full poses, estimated on their frames from their GT boxes and refined.
+        poses = export_bop(cfg, dm, net, cpu_bf16(cfg), None, out_dir / "bop")
+        lad.rows[REFINED], coarse = refined_rung(poses), refined_rung(poses, "test/pose_coarse")
     protocol = (f"data.crop={patch.crop}, retrieval k={r.k} refine={r.refine} vote={r.get('vote', False)} "
                 f"inplane_tta={list(r.get('inplane_tta') or [])} aspect_tol={r.get('aspect_tol')}"
                 + (f" verify={r.verify} verify_k={r.get('verify_k')} verify_rolls={list(r.get('verify_rolls') or [])} "
                    f"verify_shift={r.get('verify_shift', 1)}"
                    if r.get("verify") else "") + ", "
                 f"{lad.n} real test crops of {cfg.data.root} (visib >= {cfg.data.get('min_visib')}, "
-                f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}")
+                f"real_train_fraction={cfg.data.get('real_train_fraction')}), checkpoint {ckpt}"
+                + (f"; the refined rung: pose_refine={pose_refine}, GT boxes" if coarse else ""))
     md = (f"# Ladder of {ckpt.parent.parent}\n\n{protocol}\n\n{lad.table()}\n\n"
           f"Photo/render colour ratio over the objects' pixels: R {lad.ratio[0]:.2f}, G {lad.ratio[1]:.2f}, "
           f"B {lad.ratio[2]:.2f}.\n")
     result = {"protocol": protocol, "n": lad.n, "ratio": lad.ratio.tolist(),
               "rows": [{"input": k, **v} for k, v in lad.rows.items()], "time_s": time.perf_counter() - t0}
+    if coarse:
+        md += (f"The refined rung's full poses before refinement: acc_10 {coarse['acc_10']:.3f}, acc_20 "
+               f"{coarse['acc_20']:.3f}, acc_20_all {coarse['acc_20_all']:.3f}, mean error "
+               f"{coarse['mean_angle_err']:.1f} deg (the ray through the box corrects them; the real crops' "
+               "rung does not).\n")
+        result["refined_before"] = coarse
     train, source = dm.real_train_crops, "real training crops"
     if (train is None or not len(train)) and dm.scenes is not None:
         # No real crop trained (e.g. lmo_synthetic): the scene crops are cut from their visible

@@ -10,6 +10,11 @@ instances and poses:
 4. ``... at photo brightness``: the same, with the render's colour scaled per channel by the
    measured photo/render ratio over the object's pixels.
 5. ``real crops``: the photos themselves.
+6. ``real crops, refined`` (:func:`refined_rung`, BOP sources): the same crops' full 6D poses
+   estimated on their frames from the GT boxes, as ``tripose-evaluate export=bop`` does, and
+   refined against the image (:mod:`tripose.refine`). Its rotation error is the full pose's, so
+   it also counts what the ray through the box adds; the same frames' unrefined poses are given
+   beside it.
 
 The drop between two rungs is what that difference costs the network; the grid oracle bounds
 what 1-NN can reach at all. Every other rung is matched as the run's test is (the ``retrieval``
@@ -39,6 +44,8 @@ from tripose.retrieval.match import Matches, RetrievalSettings
 RUNGS = ("grid oracle", "renders on black", "renders on real surroundings", "... at photo brightness", "real crops")
 #: The columns of the ladder's table.
 COLUMNS = ("classification", "acc_10", "acc_20", "acc_40", "acc_20_all", "mean_angle_err")
+#: The rung of the refined full poses, after :data:`RUNGS` where the source has frames.
+REFINED = "real crops, refined"
 
 
 @dataclass
@@ -67,7 +74,7 @@ class Ladder:
         cols = list(COLUMNS) + (["acc_20_sym"] if any("acc_20_sym" in r for r in self.rows.values()) else [])
         lines = ["| input | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
         for rung, r in self.rows.items():
-            vals = [f"{r[c]:.1f}" if c == "mean_angle_err" else f"{r[c]:.3f}" for c in cols]
+            vals = ["-" if c not in r else f"{r[c]:.1f}" if c == "mean_angle_err" else f"{r[c]:.3f}" for c in cols]
             lines.append(f"| {rung} | " + " | ".join(vals) + " |")
         return "\n".join(lines)
 
@@ -132,6 +139,20 @@ def ladder(
         err = torch.minimum(err, symmetric_angle_error(m.q, test.obj, test.q, symmetries))
     err = torch.where(m.obj == test.obj, err, torch.full_like(err, 180.0))
     return Ladder(rows, s.ratio, err, m.best, nearest, len(test))
+
+
+def refined_rung(metrics: dict[str, float], prefix: str = "test/pose") -> dict[str, float]:
+    """The ladder's columns of full poses from their per-crop accuracies (``<prefix>/acc_{a}_all``
+    over every crop, a wrong object a miss; ``classification``; ``mean_angle_err`` of the
+    recognised), as ``tripose.run.bop_export`` measures them; ``acc_{a}`` is over the recognised
+    crops, as in the other rungs. Those errors are already the least over the object's
+    symmetries, so ``acc_20_sym`` is ``acc_20``."""
+    cls = metrics[f"{prefix}/classification"]
+    row = {"classification": cls, "acc_20_all": metrics[f"{prefix}/acc_20_all"],
+           "mean_angle_err": metrics[f"{prefix}/mean_angle_err"]}
+    for a in (10, 20, 40):
+        row[f"acc_{a}"] = metrics[f"{prefix}/acc_{a}_all"] / cls if cls > 0 else 0.0
+    return {**{c: row[c] for c in COLUMNS}, "acc_20_sym": row["acc_20"]}
 
 
 @dataclass

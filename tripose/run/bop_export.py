@@ -41,7 +41,7 @@ def _predict_boxes(p: Predictor, rgb: np.ndarray, K: np.ndarray, boxes: list[lis
     return out
 
 
-def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path,
+def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index | None, out_dir: Path,
                detections: str | None = None) -> dict[str, float]:
     """Estimates full 6D poses in the real test frames, as the Predictor does for a user's image;
     writes the BOP19 results CSV and scores the poses with BOP's errors
@@ -66,7 +66,8 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
         ``export/bop_rows`` and the ``test/bop/...`` recalls (MSSD, MSPD, ADD(-S)) with their 95%
         intervals (a bootstrap over frames), also over the ``tune/bop`` and ``report/bop`` frames;
         the same of retrieval's poses as ``<prefix>/bop_coarse/...``; with GT boxes,
-        ``<prefix>/pose[_coarse]/acc_{5,10,20}_all`` and ``median_angle_err`` (:func:`_accuracies`);
+        ``<prefix>/pose[_coarse]/acc_{5,10,20,40}_all``, ``classification``, ``median_angle_err`` and
+        ``mean_angle_err`` (:func:`_accuracies`);
         ``export/ms_per_detection`` and ``export/refine_ms_per_detection``. Writes ``gallery.png``.
     """
     objects, info, test = dm.objects, dm.real_test_info, dm.sets["test"]
@@ -74,7 +75,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index, out_dir: Path
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     settings = retrieval_settings(cfg)  # the verification's keys with their defaults
     p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
-                  bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above
+                  bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above (None: here)
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
                   device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),
                   inplane_tta=tuple(cfg.retrieval.get("inplane_tta") or ()), verify=settings.verify,
@@ -172,17 +173,20 @@ def _angle(R: np.ndarray, R_g: np.ndarray, syms: np.ndarray) -> float:
 
 def _accuracies(crops: list[dict], prefix: str) -> dict[str, float]:
     """The full poses' rotation accuracies over the GT boxes, after refinement (``<prefix>/pose``)
-    and before it (``<prefix>/pose_coarse``): acc_5/10/20 over every crop (a wrong object counts
-    as a miss) and the median error of the correctly recognised."""
+    and before it (``<prefix>/pose_coarse``): acc_5/10/20/40 over every crop (a wrong object counts
+    as a miss), the share recognised (``classification``), and the median and mean error of the
+    correctly recognised."""
     out: dict[str, float] = {}
     if not crops:
         return out
     for key, name in (("err", "pose"), ("err_coarse", "pose_coarse")):
         e = np.array([c[key] for c in crops])
-        for a in (5, 10, 20):
+        for a in (5, 10, 20, 40):
             out[f"{prefix}/{name}/acc_{a}_all"] = float(np.mean(e < a))
         found = e[np.isfinite(e)]
+        out[f"{prefix}/{name}/classification"] = len(found) / len(e)
         out[f"{prefix}/{name}/median_angle_err"] = float(np.median(found)) if len(found) else float("nan")
+        out[f"{prefix}/{name}/mean_angle_err"] = float(np.mean(found)) if len(found) else float("nan")
         out[f"{prefix}/{name}/n"] = float(len(e))
     return out
 
