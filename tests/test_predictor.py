@@ -1,6 +1,7 @@
 """Predictor round trips on rendered images of a real trained run, its CLI, and its bad inputs."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import subprocess
@@ -20,6 +21,7 @@ from tripose.geometry.quaternion import (
     quaternion_angle_np,
     quaternion_to_matrix,
 )
+from tripose.refine.colour import ColourImage
 from tripose.render.renderer import Renderer
 
 
@@ -603,6 +605,14 @@ def test_refined_predictions_say_so_and_keep_the_coarse_pose(runs):
     err = lambda p: np.degrees(quaternion_angle_np(np.array(p.quaternion), matrix_to_quaternion(R)))  # noqa: E731
     assert b.obj == obj and err(b) < err(a) + 5.0, (err(a), err(b))
     assert fine.refine_seconds > 0
+    # Refinement keeps retrieval's object: another object's alternative is not refined at all.
+    seen = []
+    refine = fine.refiner.refine
+    fine.refiner.refine = lambda image, K, hyps, *args: seen.append(hyps) or refine(image, K, hyps, *args)
+    other = {"obj": 1 - a.obj, "name": fine.names[1 - a.obj], "quaternion": a.quaternion, "distance": 0.0}
+    same = {"obj": a.obj, "name": a.name, "quaternion": a.quaternion, "distance": 0.1}
+    c = fine._refined(dataclasses.replace(a, alternatives=[other, same]), ColourImage(view.rgb), LINEMOD_K, None, "colour")
+    assert c.obj == a.obj and [h.obj for h in seen[0]] == [a.obj, a.obj]
 
 
 def test_refinement_refuses_what_it_cannot_do(runs):

@@ -166,9 +166,10 @@ class Predictor:
             ``colour``, ``depth`` (ICP against the depth image after the colour step; needs depth),
             ``none``, or ``auto`` (:data:`AUTO_REFINE`: what measurably helps, by the input).
         hypotheses: retrieval's answers refined per detection (the best and its nearest
-            alternatives), the best also rolled in-plane by each of ``rolls`` degrees (none by
-            default: on LM-O's tune frames, acc_10 0.489 and acc_20 0.815 without them against 0.485
-            and 0.804 with +-15 deg, in a fifth less time; docs/refinement.md).
+            alternatives of the same object: refinement keeps retrieval's object), the best also
+            rolled in-plane by each of ``rolls`` degrees (none by default: on LM-O's tune frames,
+            acc_10 0.489 and acc_20 0.815 without them against 0.485 and 0.804 with +-15 deg, in a
+            fifth less time; docs/refinement.md).
     """
 
     def __init__(
@@ -501,13 +502,18 @@ class Predictor:
 
     def _refined(self, p: Prediction, image: ColourImage, K: np.ndarray, depth: np.ndarray | None,
                  mode: str) -> Prediction:
-        """``p`` with its pose refined: retrieval's best answer and its nearest alternatives (with
-        the best's translation), the best also rolled in-plane by ``rolls``; the best refined
-        hypothesis answers."""
+        """``p`` with its pose refined: retrieval's best answer and its nearest alternatives of the
+        same object (with the best's translation), the best also rolled in-plane by ``rolls``; the
+        best refined hypothesis answers.
+
+        Other objects' alternatives are not refined: the refined score tracks the error too weakly
+        to overrule retrieval's object. Letting them compete lost 0.011 of classification on LM-O's
+        tune crops (0.978 to 0.967) and 0.007 of acc_20 (docs/refinement.md)."""
         t = np.asarray(p.t, np.float64)
         hyps = [Hypothesis(p.obj, np.asarray(p.R, np.float64), t, 0)]
-        for j, a in enumerate(p.alternatives[: self.hypotheses - 1]):
-            hyps.append(Hypothesis(int(a["obj"]), quaternion_to_matrix(np.asarray(a["quaternion"], np.float64)), t, j + 1))
+        same = [a for a in p.alternatives if int(a["obj"]) == p.obj]
+        for j, a in enumerate(same[: self.hypotheses - 1]):
+            hyps.append(Hypothesis(p.obj, quaternion_to_matrix(np.asarray(a["quaternion"], np.float64)), t, j + 1))
         hyps = expand(hyps, self.rolls)
         r = self.refiner.refine(image, K, hyps, depth, mode)
         if not np.isfinite(r.score):  # no hypothesis could be drawn in the image: retrieval's answer stands

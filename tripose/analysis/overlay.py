@@ -76,9 +76,9 @@ def silhouette(vertices: np.ndarray, faces: np.ndarray, K: np.ndarray, R: np.nda
         # An edge along the row needs no case of its own: its neighbours end at its two ends.
         for u, v in ((0, 1), (1, 2), (2, 0)):
             xu, yu, xv, yv = x[u, face], y[u, face], x[v, face], y[v, face]
-            with np.errstate(divide="ignore", invalid="ignore"):
+            with np.errstate(divide="ignore", invalid="ignore"):  # an edge along the row: s is inf or nan, left out
                 s = (row - yu) / (yv - yu)
-            at = np.where((s >= 0) & (s <= 1), xu + s * (xv - xu), np.nan)
+                at = np.where((s >= 0) & (s <= 1), xu + s * (xv - xu), np.nan)
             lo, hi = np.fmin(lo, at), np.fmax(hi, at)
         x0, x1 = np.clip(np.ceil(lo), 0, W), np.clip(np.floor(hi), -1, W - 1)
         ok = x1 >= x0

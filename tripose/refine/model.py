@@ -1,7 +1,7 @@
 """What the refiners know of an object: points sampled evenly over its surface, with normals."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
@@ -18,12 +18,20 @@ class RefineModel:
         spacing: typical distance between neighbouring samples, metres: a silhouette is drawn at
             a scale where this is under a pixel, so that the splatted points leave no holes.
         diameter: the diagonal of the mesh's box, metres (an upper bound of its diameter).
+        points_t, normals_t: (3, P) the points and normals as contiguous rows (what the
+            silhouettes project: reductions over rows cost several times less than over columns).
     """
 
     points: np.ndarray
     normals: np.ndarray
     spacing: float
     diameter: float
+    points_t: np.ndarray = field(init=False, repr=False, compare=False)
+    normals_t: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "points_t", np.ascontiguousarray(np.asarray(self.points, np.float64).T))
+        object.__setattr__(self, "normals_t", np.ascontiguousarray(np.asarray(self.normals, np.float64).T))
 
     @classmethod
     def from_mesh(cls, mesh: trimesh.Trimesh, n_points: int = 6000, seed: int = 0) -> "RefineModel":

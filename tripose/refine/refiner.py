@@ -2,10 +2,11 @@
 the best kept by a score that needs no ground truth.
 
 Retrieval's answer is one template of a grid ~15 degrees apart, and its neighbours in descriptor
-space (the alternatives, other objects among them) are often nearer the truth than the answer.
-Each hypothesis (the answer, the alternatives, the answer rolled in-plane by +-``roll``) is
-refined; the one whose refined contour separates object and surroundings best (colour), or whose
-refined surface meets the most depth (RGB-D), answers, its object included.
+space (the alternatives) are often nearer the truth than the answer. Each hypothesis (the
+answer, the alternatives, the answer rolled in-plane by +-``roll``) is refined; the one whose
+refined contour separates object and surroundings best (colour), or whose refined surface meets
+the most depth (RGB-D), answers, its object included (the Predictor gives it hypotheses of
+retrieval's object only: :meth:`tripose.predictor.Predictor._refined`).
 """
 from __future__ import annotations
 

@@ -25,11 +25,12 @@ class Splat:
 
     Attributes:
         cam: (P, 3) the points in the camera frame (before the pose's translation was applied: R X).
-        uv: (P, 2) their projections, image pixels; z: (P,) their depths (metres).
+        uv: (P, 2) their projections, image pixels (NaN behind the camera); z: (P,) their depths (metres).
         mask: (h, w) bool, the silhouette in the working grid.
         index: (h, w) int, the nearest point drawn at each working pixel (-1: none).
         origin: (2,) the image pixel (x, y) of working pixel (0, 0); scale: working pixels per image pixel.
-        t: (3,) the pose's translation; normals: (P, 3) the points' normals in the camera frame.
+        R: (3, 3), t: (3,) the pose; model_normals: (3, P) the points' normals in the object
+            frame, as rows (:meth:`grazing`).
     """
 
     cam: np.ndarray
@@ -39,8 +40,15 @@ class Splat:
     index: np.ndarray
     origin: np.ndarray
     scale: float
+    R: np.ndarray
     t: np.ndarray
-    normals: np.ndarray
+    model_normals: np.ndarray
+
+    def grazing(self) -> np.ndarray:
+        """(P,) |cos| of the angle between each point's normal and its ray: 0 on the contour generator."""
+        n = self.R @ self.model_normals
+        X = self.cam.T + self.t[:, None]
+        return np.abs((n * X).sum(0)) / np.sqrt((X * X).sum(0))
 
     def to_image(self, ij: np.ndarray) -> np.ndarray:
         """(N, 2) working pixels (x, y) -> image pixels."""
@@ -61,32 +69,38 @@ def splat(model: RefineModel, K: np.ndarray, R: np.ndarray, t: np.ndarray, margi
         margin: working pixels of empty border around the silhouette (room for the closing).
         max_side: the working grid's longest side at most (a very near object is drawn coarser).
     """
-    Rp = model.points @ R.T
-    X = Rp + t
-    ids = np.flatnonzero(X[:, 2] > 1e-6)
-    if not len(ids):
+    # Coordinates as contiguous rows (RefineModel.points_t): the refiners splat some 30 times
+    # per detection.
+    Rp = R @ model.points_t  # (3, P)
+    z = Rp[2] + t[2]
+    front = z > 1e-6
+    if not front.any():
         return None
-    Xf = X[ids]
-    uv = np.full((len(X), 2), np.nan)
-    uv[ids] = Xf[:, :2] / Xf[:, 2:] * (K[0, 0], K[1, 1]) + (K[0, 2], K[1, 2])
-    u = uv[ids]
-    lo, hi = u.min(0), u.max(0)
-    px = max(K[0, 0], K[1, 1]) * model.spacing / float(Xf[:, 2].mean())  # sample spacing in image pixels
+    zf = np.where(front, z, 1.0)
+    u = (Rp[0] + t[0]) / zf * K[0, 0] + K[0, 2]
+    v = (Rp[1] + t[1]) / zf * K[1, 1] + K[1, 2]
+    ids = np.flatnonzero(front)
+    uf, vf, zs = u[ids], v[ids], z[ids]
+    lo = np.array([uf.min(), vf.min()])
+    hi = np.array([uf.max(), vf.max()])
+    px = max(K[0, 0], K[1, 1]) * model.spacing / float(zs.mean())  # sample spacing in image pixels
     scale = min(1.0, FILL / max(px, 1e-9), max_side / max(float((hi - lo).max()), 1.0))
     origin = np.floor(lo) - margin / scale
-    g = np.floor((u + 0.5 - origin) * scale).astype(np.int64)
-    w, h = int(g[:, 0].max()) + margin + 1, int(g[:, 1].max()) + margin + 1
+    gx = np.floor((uf + 0.5 - origin[0]) * scale).astype(np.int64)
+    gy = np.floor((vf + 0.5 - origin[1]) * scale).astype(np.int64)
+    w, h = int(gx.max()) + margin + 1, int(gy.max()) + margin + 1
     # z-buffer: per working pixel the nearest point (ties: any of them).
-    flat = g[:, 1] * w + g[:, 0]
+    flat = gy * w + gx
     zbuf = np.full(h * w, np.inf)
-    np.minimum.at(zbuf, flat, Xf[:, 2])
-    near = Xf[:, 2] <= zbuf[flat]
+    np.minimum.at(zbuf, flat, zs)
+    near = zs <= zbuf[flat]
     index = np.full(h * w, -1, np.int64)
     index[flat[near]] = ids[near]
     index = index.reshape(h, w)
     mask = cv2.morphologyEx((index >= 0).astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    return Splat(cam=Rp, uv=uv, z=X[:, 2], mask=mask.astype(bool), index=index, origin=origin, scale=scale,
-                 t=np.asarray(t, np.float64), normals=model.normals @ R.T)
+    uv = np.stack([np.where(front, u, np.nan), np.where(front, v, np.nan)], 1)
+    return Splat(cam=Rp.T, uv=uv, z=z, mask=mask.astype(bool), index=index, origin=origin, scale=scale,
+                 R=np.asarray(R, np.float64), t=np.asarray(t, np.float64), model_normals=model.normals_t)
 
 
 def outline(s: Splat, n: int = 160, smooth: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -131,9 +145,7 @@ def outline(s: Splat, n: int = 160, smooth: int = 2) -> tuple[np.ndarray, np.nda
     # Of the samples drawn there, the one nearest the contour generator (its normal square to the
     # ray): samples are random, so the one nearest the outline pixel lies on average a fraction
     # of a spacing inside the true rim, and every line would then pull the contour outward.
-    X = s.cam[np.maximum(ids, 0)] + s.t
-    ray = X / np.linalg.norm(X, axis=-1, keepdims=True)
-    graze = np.abs((s.normals[np.maximum(ids, 0)] * ray).sum(-1))
+    graze = s.grazing()[np.maximum(ids, 0)]
     graze = np.where(has, graze + 0.05 * np.abs(offs).sum(1)[None], np.inf)
     idx = ids[np.arange(len(p)), graze.argmin(1)][found]
     if not len(idx):
