@@ -17,6 +17,10 @@ from tripose.refine.model import RefineModel
 
 #: Neighbouring samples at most this many working pixels apart: a 3x3 closing then fills the gaps.
 FILL = 0.8
+#: (25, 2) the working pixels within 2 of an outline pixel, nearest first (where the outline
+#: looks for the sample that drew it).
+_OFFSETS = np.array([(dx, dy) for dy in range(-2, 3) for dx in range(-2, 3)])
+_OFFSETS = _OFFSETS[np.argsort(np.abs(_OFFSETS).sum(1), kind="stable")]
 
 
 @dataclass
@@ -135,8 +139,7 @@ def outline(s: Splat, n: int = 160, smooth: int = 2) -> tuple[np.ndarray, np.nda
     inside = m[np.clip(probe[:, 1], 0, hh - 1), np.clip(probe[:, 0], 0, ww - 1)] > 0
     nr[inside] *= -1
     # The sample drawn nearest each outline pixel, within 2 working pixels (the closing fills at most 1).
-    offs = np.array([(dx, dy) for dy in range(-2, 3) for dx in range(-2, 3)])
-    offs = offs[np.argsort(np.abs(offs).sum(1), kind="stable")]
+    offs = _OFFSETS
     cand = p[:, None, :] + offs[None]
     cx, cy = np.clip(cand[..., 0], 0, ww - 1), np.clip(cand[..., 1], 0, hh - 1)
     ids = s.index[cy, cx]  # (n, 25)
