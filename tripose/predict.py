@@ -1,6 +1,6 @@
 """Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
 
-``python -m tripose.predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
+``python -m tripose.predict (run_dir=<run> | model=<file>) image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
 bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]
 [draw=<out.png>]``
 
@@ -10,7 +10,8 @@ depth_scale); a depth PNG's values times ``depth_scale`` are metres (BOP's camer
 millimetres per unit, which is read as such). ``image`` is any colour image file, read as RGB
 (:func:`read_rgb`). Detections are matched as the run's test was (its ``retrieval`` group); ``k``
 answers per detection, the best and its alternatives (default: the run's ``retrieval.k``, at
-least 5). ``draw`` writes the image with each detection's predicted outline, axes and name drawn
+least 5). ``model`` is a model file (``tripose-export``) in place of the run: it needs neither the
+run folder nor the training data nor a renderer. ``draw`` writes the image with each detection's predicted outline, axes and name drawn
 over it (:mod:`tripose.analysis.overlay`). Warnings (:class:`tripose.predictor.PredictorWarning` and
 the image's) go to stderr.
 """
@@ -31,11 +32,11 @@ import yaml
 if TYPE_CHECKING:
     import trimesh
 
-KEYS = ("run_dir", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
+KEYS = ("run_dir", "model", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
         "detections", "image_id", "scene_id", "ensemble", "draw", "refine")
 #: ``refine=``: how each pose is refined against the image (:mod:`tripose.refine`).
 REFINE = ("auto", "colour", "depth", "none")
-USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
+USAGE = """usage: tripose-predict (run_dir=<run> | model=<file>) image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
                       bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>]
                       [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]] [draw=<out.png>]
                       [refine=auto|colour|depth|none]
@@ -43,6 +44,8 @@ USAGE = """usage: tripose-predict run_dir=<run> image=<rgb.png> (K=[fx,fy,cx,cy]
        (or python -m tripose.predict ...)
 
 The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
+model is a model file written by tripose-export: it answers as its run, without the run folder,
+the training data or pyrender (ckpt and ensemble are the run's then, fixed at export).
 image is any colour image file (PNG, JPEG, ...), read as RGB: 8-bit, or 16-bit read as value/257;
 grayscale is refused, an alpha channel dropped. (Through the Python API images are RGB arrays:
 a BGR one, OpenCV's cv2.imread order, gives wrong answers without an error.)
@@ -77,11 +80,18 @@ def parse(argv: list[str]) -> dict:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
-        out[k] = yaml.safe_load(v) if k not in ("run_dir", "image", "depth", "camera", "ckpt", "device", "detections",
-                                                 "ensemble", "draw") else v
-    for req in ("run_dir", "image"):
-        if req not in out:
-            raise SystemExit(f"tripose.predict: {req}=... is required")
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "model", "image", "depth", "camera", "ckpt", "device",
+                                                 "detections", "ensemble", "draw") else v
+    if ("run_dir" in out) == ("model" in out):
+        raise SystemExit("tripose.predict: give the trained run (run_dir=<run>) or its model file (model=<file>), "
+                         + ("not both" if "run_dir" in out else "one of them"))
+    if "model" in out:
+        for key in ("ckpt", "ensemble"):
+            if key in out:
+                raise SystemExit(f"tripose.predict: {key}= goes with run_dir=: a model file holds the networks "
+                                 "it was exported with (tripose-export ... {key}=...)")
+    if "image" not in out:
+        raise SystemExit("tripose.predict: image=... is required")
     if "K" not in out and "camera" not in out:
         raise SystemExit("tripose.predict: give the intrinsics, K=[fx,fy,cx,cy] or camera=<BOP camera.json>")
     if "detections" in out:
@@ -218,14 +228,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", PredictorWarning)  # each shown; the Predictor gives its own once
             with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
-                p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
-                                       device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")),
-                                       pose_refine=None if refine is None else str(refine))
+                if "model" in args:
+                    p = Predictor.load(args["model"], device=str(args.get("device", "auto")),
+                                       pose_refine=None if refine is None else str(refine),
+                                       k=int(args["k"]) if "k" in args else None)
+                else:
+                    p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")),
+                                           k=int(args["k"]) if "k" in args else None, device=str(args.get("device", "auto")),
+                                           ensemble=parse_members(args.get("ensemble")),
+                                           pose_refine=None if refine is None else str(refine))
                 if "draw" in args and getattr(p, "meshes", None) is None:
                     raise SystemExit(f"tripose.predict: draw={args['draw']}: this run's meshes are not available "
                                      "(the Predictor holds no object models), so no pose can be drawn: run without draw=")
                 out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
-    except (RunDirError, ValueError) as e:
+    except (RunDirError, ValueError, FileNotFoundError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
     finally:
         # After the recording ends (inside it, showing a warning would record it again): the

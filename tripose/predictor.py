@@ -66,6 +66,17 @@ PRINCIPAL_POINT_TOL = 0.15
 AUTO_REFINE = {"colour": "colour", "depth": "depth"}
 
 
+def _network(config: dict) -> nn.Module:
+    """A descriptor network of a saved config (its ``_target_`` a class of :mod:`tripose.models`,
+    so that a model file cannot name any other callable)."""
+    from hydra.utils import instantiate
+
+    target = config.get("_target_") if isinstance(config, dict) else None
+    if not isinstance(target, str) or not target.startswith("tripose.models."):
+        raise TypeError(f"network config with _target_ {target!r} (not a tripose.models class)")
+    return instantiate(config)
+
+
 class PredictorWarning(UserWarning):
     """An input the Predictor accepts but whose answer may not be what the caller meant (the CLI
     prints these on stderr)."""
@@ -103,6 +114,26 @@ class Prediction:
         if self.refined:
             out.update(score=self.score, coarse=self.coarse)
         return out
+
+
+@dataclass
+class TemplatePoses:
+    """What matching reads of the templates once they are embedded: a loaded Predictor's ``db``
+    (:meth:`Predictor.load`; one made from a run keeps the whole :class:`SampleSet`).
+
+    Attributes:
+        obj: (N,) object index; q: (N, 4) rotation (w, x, y, z); centre: (N, 3) object centre in
+            the template's camera, metres (None: centre crops); focal: (N,) the template camera's
+            focal length, patch pixels (None: centre crops).
+    """
+
+    obj: torch.Tensor
+    q: torch.Tensor
+    centre: torch.Tensor | None = None
+    focal: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return len(self.obj)
 
 
 def template_boxes(db: SampleSet, cube: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -191,6 +222,10 @@ class Predictor:
         self.pose_refine, self.hypotheses, self.rolls = pose_refine, max(1, int(hypotheses)), tuple(float(a) for a in rolls)
         self._refiner: PoseRefiner | None = None
         self.refine_seconds = 0.0  # spent refining, over this Predictor's life (the benchmarks' split)
+        # Set by from_run (and load): what save() writes beside the state (None: unknown here).
+        self.network_configs: list[dict] | None = None
+        self.symmetries: list[torch.Tensor] | None = None
+        self.source: dict | None = None
 
         check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
@@ -218,6 +253,7 @@ class Predictor:
         self.net, self.fmt, self.db, self.names, self.size = net.eval().to(self.device), fmt, db, list(names), size
         self.k, self.refine, self.bf16 = max(1, k), refine, bf16
         self.cube = fmt.cube
+        self.index_backend = backend  # as asked ("auto": faiss where it is installed), for save()
         if index is None:
             x = [fmt(db.rgb[i: i + 512].float() / 255, db.depth[i: i + 512].float()) for i in range(0, len(db), 512)]
             index = Index(embed(self.net, x, bf16), backend, kind)
@@ -259,6 +295,7 @@ class Predictor:
             cpu_bf16,
             find_checkpoint,
             load_ensemble,
+            network_configs,
         )
         from tripose.run.members import run_members
 
@@ -272,13 +309,153 @@ class Predictor:
         refine = bool(r.refine) if refine is None else refine
         tol = r.get("aspect_tol")
         s = retrieval_settings(cfg)  # the verification's keys with their defaults
-        return cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
+        p = cls(load_ensemble(cfg, ckpt_path, members), dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), k, refine, cpu_bf16(cfg),
                    r.backend, r.kind, crop=dm.patch.crop, box_scale=dm.patch.box_scale,
                    vote=bool(r.get("vote", False)), device=device, aspect_tol=None if tol is None else float(tol),
                    inplane_tta=tuple(r.get("inplane_tta") or ()), verify=s.verify,
                    verify_k=s.verify_k, verify_rolls=s.verify_rolls, verify_shift=s.verify_shift, cache_dir=dm.cache_dir,
                    distance_jitter=float(cfg.data.get("distance_jitter", 0.1)), meshes=dm.objects.meshes(),
                    pose_refine=str(r.get("pose_refine", "auto")) if pose_refine is None else pose_refine)
+        # What save() needs beyond the Predictor's own state: how to build its networks again,
+        # and what a user of the model file may want to know of its objects and origin.
+        p.network_configs = network_configs(cfg, members)
+        p.symmetries = [torch.as_tensor(np.asarray(x, np.float32)) for x in dm.symmetries] if dm.symmetries else None
+        p.source = {"run": Path(run_dir).name, "checkpoint": ckpt_path.name, "data": str(cfg.data.name)}
+        return p
+
+    # --- the model file -------------------------------------------------------------------------
+    def save(self, path: str | Path) -> int:
+        """Writes this Predictor as one model file (:mod:`tripose.model_file`), atomically; returns
+        its size in bytes. :meth:`load` gives back a Predictor that answers as this one does,
+        without the run folder, the training data or a renderer.
+
+        It holds the networks (their configs and weights), the templates as matching reads them
+        (descriptors, poses, box geometry, the verification's edge features), the objects' names,
+        symmetries, meshes and refinement models, and every setting of :meth:`predict`.
+        Only a Predictor made by :meth:`from_run` (or :meth:`load`) knows its networks' configs.
+        """
+        from tripose import __version__
+        from tripose.model_file import write_model
+
+        if self.network_configs is None:
+            raise ValueError("save() needs the networks' configs, which only Predictor.from_run knows: "
+                             "make the Predictor with Predictor.from_run(<run>) (or tripose-export run_dir=<run>)")
+        net = self.net.to("cpu")
+        try:
+            weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        finally:
+            self.net.to(self.device)
+        db = self.db
+        models = self.refiner.models if self.meshes is not None else None
+        payload = {
+            "networks": {"configs": self.network_configs, "weights": weights},
+            "input": {"channels": list(self.fmt.channels), "rgb_norm": self.fmt.rgb_norm, "cube": float(self.fmt.cube),
+                      "size": int(self.size), "crop": self.crop, "box_scale": float(self.box_scale)},
+            "retrieval": {"k": int(self.k), "refine": bool(self.refine), "bf16": bool(self.bf16),
+                          "backend": self.index_backend, "kind": self.index.kind, "vote": bool(self.vote),
+                          "aspect_tol": self.aspect_tol, "inplane_tta": list(self.inplane_tta),
+                          "verify": self.verify, "verify_k": int(self.verify_k), "pose_refine": self.pose_refine,
+                          "hypotheses": int(self.hypotheses), "rolls": list(self.rolls)},
+            "templates": {
+                "obj": db.obj.clone(), "q": db.q.clone(),
+                "centre": None if db.centre is None else db.centre.clone(),
+                "focal": None if db.focal is None else db.focal.clone(),
+                "descriptors": self.index.db.clone(), "extents": self.extents, "box_offset": self.box_offset,
+                "surface_offset": self.surface_offset, "aspect": self.db_aspect, "aspect_rolled": self.db_aspect_rolled,
+                "scale_rolled": self.db_scale_rolled,
+                "distances": None if self.distances is None else list(self.distances),
+                "edges": None if self.edges is None else {
+                    **{k: torch.from_numpy(v) for k, v in self.edges.to_arrays().items()}, "shift": int(self.edges.shift),
+                    "grow_angles": list(self.verify_grow), "grow": list(self.verify_grow.values())},
+            },
+            "objects": {
+                "names": list(self.names),
+                "symmetries": self.symmetries,
+                "meshes": None if self.meshes is None else [
+                    None if m is None else {"vertices": torch.as_tensor(np.asarray(m.vertices, np.float32)),
+                                            "faces": torch.as_tensor(np.asarray(m.faces, np.int32))} for m in self.meshes],
+                "refine_models": None if models is None else [
+                    None if m is None else {"points": torch.from_numpy(m.points), "normals": torch.from_numpy(m.normals),
+                                            "spacing": m.spacing, "diameter": m.diameter} for m in models],
+            },
+            "source": self.source,
+        }
+        return write_model(path, payload, tripose=__version__, objects=len(self.names), templates=len(db),
+                           source=self.source)
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "auto", pose_refine: str | None = None,
+             k: int | None = None) -> "Predictor":
+        """The Predictor saved in a model file (:meth:`save`, ``tripose-export``): no run folder,
+        training data or renderer is read. ``pose_refine`` replaces the saved refinement
+        (``colour``, ``depth``, ``none``, ``auto``), ``k`` the answers kept per detection.
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            tripose.model_file.ModelFileError: not a model file, another format version, truncated
+                or corrupt, or a payload without what a Predictor needs (the message names the key).
+        """
+        from tripose.model_file import ModelFileError, read_model
+
+        _, f = read_model(path)
+        try:
+            p = cls._from_payload(f, device, pose_refine)
+            if k is not None:
+                p.k = max(1, int(k))
+            return p
+        except (KeyError, TypeError, IndexError) as e:
+            raise ModelFileError(f"{path}: the model file lacks or garbles {e} (a file of another tripose? "
+                                 "export it again)") from None
+
+    @classmethod
+    def _from_payload(cls, f: dict, device: str, pose_refine: str | None) -> "Predictor":
+        import trimesh
+
+        from tripose.models.ensemble import DescriptorEnsemble
+        from tripose.retrieval.verify import EdgeTemplates
+        from tripose.run.runtime import resolve_device
+
+        nets = [_network(c) for c in f["networks"]["configs"]]
+        net = nets[0] if len(nets) == 1 else DescriptorEnsemble(nets)
+        net.load_state_dict(f["networks"]["weights"])
+        inp, r, t, o = f["input"], f["retrieval"], f["templates"], f["objects"]
+        p = cls.__new__(cls)
+        p.device = resolve_device(device)
+        p.net = net.eval().to(p.device)
+        p.fmt = InputFormat(tuple(inp["channels"]), inp["rgb_norm"], float(inp["cube"]))
+        p.cube, p.size, p.crop, p.box_scale = p.fmt.cube, int(inp["size"]), inp["crop"], float(inp["box_scale"])
+        p.k, p.refine, p.bf16, p.vote = int(r["k"]), bool(r["refine"]), bool(r["bf16"]), bool(r["vote"])
+        p.aspect_tol, p.inplane_tta = r["aspect_tol"], tuple(r["inplane_tta"])
+        p.verify, p.verify_k = r["verify"], int(r["verify_k"])
+        mode = r["pose_refine"] if pose_refine is None else pose_refine
+        if mode != "auto":
+            check_mode(mode)
+        p.pose_refine, p.hypotheses, p.rolls = mode, int(r["hypotheses"]), tuple(r["rolls"])
+        p.db = TemplatePoses(t["obj"], t["q"], t["centre"], t["focal"])
+        p.index_backend = r["backend"]
+        p.index = Index(t["descriptors"], r["backend"], r["kind"])
+        p.extents, p.box_offset, p.surface_offset = t["extents"], t["box_offset"], t["surface_offset"]
+        p.db_aspect, p.db_aspect_rolled, p.db_scale_rolled = t["aspect"], list(t["aspect_rolled"]), list(t["scale_rolled"])
+        p.distances = None if t["distances"] is None else tuple(t["distances"])
+        e = t["edges"]
+        p.edges = None if e is None else EdgeTemplates.from_arrays({k: e[k].numpy() for k in ("rolls", "positions", "valid")},
+                                                                     int(e["shift"]))
+        if e is not None:
+            p.verify_grow = dict(zip(e["grow_angles"], e["grow"]))
+        p.names = list(o["names"])
+        p.meshes = None if o["meshes"] is None else [
+            None if m is None else trimesh.Trimesh(m["vertices"].numpy().astype(np.float64), m["faces"].numpy(), process=False)
+            for m in o["meshes"]]
+        if mode != "none" and p.meshes is None:
+            raise ValueError(f"refine={mode}: the model file holds no meshes; load it with pose_refine='none'")
+        models = o["refine_models"]
+        p._refiner = None if models is None else PoseRefiner(
+            [None if m is None else RefineModel(m["points"].numpy(), m["normals"].numpy(), float(m["spacing"]), float(m["diameter"]))
+             for m in models], refine_depth, names=p.names)
+        p.refine_seconds = 0.0
+        p.network_configs, p.symmetries, p.source = list(f["networks"]["configs"]), o["symmetries"], f["source"]
+        p._warned = set()
+        return p
 
     # --- batched core -------------------------------------------------------------------------
     def describe(self, x: torch.Tensor) -> torch.Tensor:

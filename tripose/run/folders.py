@@ -310,3 +310,9 @@ def load_ensemble(cfg: DictConfig, ckpt: str | Path, members: Sequence[str | Pat
                                   f"there, {mine} here")
         nets.append(load_network(other, find_checkpoint(run, "best")))
     return DescriptorEnsemble(nets).eval()
+
+
+def network_configs(cfg: DictConfig, members: Sequence[str | Path] = ()) -> list[dict]:
+    """The ``model`` configs of the networks :func:`load_ensemble` builds, in its order (the run's
+    own first), as plain dicts: what a model file needs to build them again."""
+    return [OmegaConf.to_container(c.model, resolve=True) for c in (cfg, *(compose_run(r) for r in members))]
