@@ -15,7 +15,8 @@ import pytest
 
 from tests.conftest import ROOT, TINY_REAL
 
-SCRIPTS = ("tripose-train", "tripose-evaluate", "tripose-predict", "tripose-report", "tripose-preview", "tripose-diagnose")
+SCRIPTS = ("tripose-train", "tripose-evaluate", "tripose-predict", "tripose-report", "tripose-preview", "tripose-diagnose",
+           "tripose-export")
 
 
 def _run(cmd: list[str], cwd: Path, env: dict, timeout: int = 600) -> subprocess.CompletedProcess:
@@ -66,7 +67,7 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     assert str(site) in where and str(ROOT) not in where
     for script in SCRIPTS:
         assert (venv / "bin" / script).is_file(), script
-    for script in ("tripose-predict", "tripose-evaluate", "tripose-report", "tripose-diagnose"):
+    for script in ("tripose-predict", "tripose-evaluate", "tripose-report", "tripose-diagnose", "tripose-export"):
         out = _run([str(venv / "bin" / script), "--help"], work, env, timeout=120)
         assert "usage: " + script in out.stdout, script
     assert "tripose-train" in _run([str(venv / "bin" / "tripose-train"), "--help"], work, env, timeout=120).stdout
@@ -89,3 +90,8 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
                 "bbox=[600,200,80,60]"], work, {**env, "TRIPOSE_CACHE": str(cache)})  # the box runs past the border
     res = json.loads(out.stdout)
     assert res["obj"] in (0, 1) and len(res["quaternion"]) == 4 and len(res["t"]) == 3
+    # The run as a model file: the same answer from it alone.
+    _run([str(venv / "bin" / "tripose-export"), f"run_dir={run_dir}", "out=toy.tripose", f"paths.cache_dir={cache}"], work, env)
+    out = _run([str(venv / "bin" / "tripose-predict"), "model=toy.tripose", "image=frame.png", "K=[572.4,573.6,325.3,242.0]",
+                "bbox=[600,200,80,60]"], work, env)
+    assert json.loads(out.stdout) == res

@@ -12,7 +12,7 @@ import tripose
 PACKAGE = Path(tripose.__file__).parent
 #: The commands users type (``python -m tripose.<name>``): thin, and imported by nothing.
 ENTRY_POINTS = {"tripose.train", "tripose.evaluate", "tripose.predict", "tripose.preview", "tripose.report",
-                "tripose.diagnose"}
+                "tripose.diagnose", "tripose.export"}
 #: What the package's top level holds besides the entry points.
 TOP_LEVEL = {"tripose", "tripose.predictor"}
 

@@ -14,7 +14,7 @@ import torch
 
 from tests.conftest import ROOT
 from tests.test_evaluate import train_cli
-from tripose.model_file import FORMAT, MAGIC, ModelFileError, read_header, read_model, write_model
+from tripose.data.model_file import FORMAT, MAGIC, ModelFileError, read_header, read_model, write_model
 
 from .bop_fixture import write_bop
 

@@ -5,7 +5,7 @@
 
 The run is loaded as ``tripose-predict run_dir=...`` loads it (its config with the overrides on
 top, its templates prepared: cached renders), and everything the Predictor needs is written into
-``out`` (:meth:`tripose.predictor.Predictor.save`, :mod:`tripose.model_file`): the networks, the
+``out`` (:meth:`tripose.predictor.Predictor.save`, :mod:`tripose.data.model_file`): the networks, the
 embedded templates, the verification's features, the objects' names, symmetries, meshes and
 refinement models, and the retrieval settings. ``tripose-predict model=<file>`` and
 ``Predictor.load(<file>)`` then answer as the run does, without the run folder, the training
@@ -35,7 +35,7 @@ Example: python -m tripose.export run_dir=outputs/demo/runs/<time> out=demo.trip
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from tripose.model_file import read_header
+    from tripose.data.model_file import read_header
     from tripose.predictor import Predictor
 
     own, overrides = parse_run_args(sys.argv[1:] if argv is None else argv, OWN_KEYS, "tripose.export", USAGE)

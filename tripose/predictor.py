@@ -325,7 +325,7 @@ class Predictor:
 
     # --- the model file -------------------------------------------------------------------------
     def save(self, path: str | Path) -> int:
-        """Writes this Predictor as one model file (:mod:`tripose.model_file`), atomically; returns
+        """Writes this Predictor as one model file (:mod:`tripose.data.model_file`), atomically; returns
         its size in bytes. :meth:`load` gives back a Predictor that answers as this one does,
         without the run folder, the training data or a renderer.
 
@@ -335,7 +335,7 @@ class Predictor:
         Only a Predictor made by :meth:`from_run` (or :meth:`load`) knows its networks' configs.
         """
         from tripose import __version__
-        from tripose.model_file import write_model
+        from tripose.data.model_file import write_model
 
         if self.network_configs is None:
             raise ValueError("save() needs the networks' configs, which only Predictor.from_run knows: "
@@ -392,10 +392,10 @@ class Predictor:
 
         Raises:
             FileNotFoundError: no file at ``path``.
-            tripose.model_file.ModelFileError: not a model file, another format version, truncated
+            tripose.data.model_file.ModelFileError: not a model file, another format version, truncated
                 or corrupt, or a payload without what a Predictor needs (the message names the key).
         """
-        from tripose.model_file import ModelFileError, read_model
+        from tripose.data.model_file import ModelFileError, read_model
 
         _, f = read_model(path)
         try:
