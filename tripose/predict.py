@@ -89,7 +89,7 @@ def parse(argv: list[str]) -> dict:
         for key in ("ckpt", "ensemble"):
             if key in out:
                 raise SystemExit(f"tripose.predict: {key}= goes with run_dir=: a model file holds the networks "
-                                 "it was exported with (tripose-export ... {key}=...)")
+                                 f"it was exported with (tripose-export ... {key}=...)")
     if "image" not in out:
         raise SystemExit("tripose.predict: image=... is required")
     if "K" not in out and "camera" not in out:
