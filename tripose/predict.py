@@ -25,7 +25,6 @@ import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 import yaml
 
@@ -111,52 +110,20 @@ def parse(argv: list[str]) -> dict:
     return out
 
 
-def read_image(path: str, what: str, flags: int) -> np.ndarray:
-    if not Path(path).is_file():  # before OpenCV, which prints a warning of its own for a missing file
-        raise SystemExit(f"tripose.predict: {what} {path} not found")
-    img = cv2.imread(path, flags)
-    if img is None:
-        raise SystemExit(f"tripose.predict: cannot read {what} {path} (missing or not an image)")
-    return img
-
-
 def warn(message: str) -> None:
     """A warning for the CLI's user, on stderr (stdout carries the JSON alone)."""
     print(f"tripose.predict: warning: {message}", file=sys.stderr)
 
 
 def read_rgb(path: str) -> np.ndarray:
-    """The (H, W, 3) uint8 RGB image of a colour image file.
+    """The (H, W, 3) uint8 RGB image of a colour image file (:func:`tripose.data.images.read_rgb`:
+    grayscale and float refused, alpha dropped and 16-bit colour scaled with a warning on stderr)."""
+    from tripose.data.images import read_rgb as read
 
-    The file is read as stored first, since reading it as colour would silently turn a grayscale
-    image into three equal channels and drop an alpha channel. Grayscale (one channel, which
-    OpenCV gives for a single-channel file) and float images are refused; an alpha channel is
-    dropped with a warning (transparent pixels keep their stored colour); 16-bit colour is read
-    as value / 257 (the full 16-bit range onto 0..255, exact for 8-bit values stored as 16 bits),
-    with a warning, one more where the values use only 12 bits or fewer and so come out dark.
-    """
-    raw = read_image(path, "image", cv2.IMREAD_UNCHANGED)
-    if raw.ndim == 2 or raw.shape[2] == 1:
-        raise SystemExit(f"tripose.predict: image {path} has one channel (grayscale): tripose needs the colour RGB image "
-                         "the camera gave")
-    if raw.dtype not in (np.uint8, np.uint16):
-        raise SystemExit(f"tripose.predict: image {path} holds {raw.dtype} values: give an 8-bit (or 16-bit) colour image")
-    if raw.shape[2] == 4:
-        warn(f"image {path} has an alpha channel: it is dropped, and transparent pixels keep their stored colour "
-             "(often black or white, not the scene)")
-    # Read again as colour for the pixels: as before, EXIF orientation applies (the unchanged
-    # read ignores it) and the alpha channel goes; ANYDEPTH keeps 16 bits for the rule below.
-    img = read_image(path, "image", cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH)
-    if img.dtype == np.uint16:
-        top = int(img.max())
-        dark = "" if top >= 4096 else (f"; its largest value is {top} (10- or 12-bit data?), so it comes out dark: "
-                                        "give an 8-bit image")
-        warn(f"image {path} is 16-bit colour: read as 8-bit by value / 257 (65535 -> 255){dark}")
-        img = np.round(img / 257.0).astype(np.uint8)
-    if (img[..., 0] == img[..., 1]).all() and (img[..., 1] == img[..., 2]).all():
-        warn(f"image {path} has R = G = B everywhere: a grayscale image saved as colour? tripose needs the colour "
-             "image the camera gave")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    try:
+        return read(path, warn)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"tripose.predict: {e}") from None
 
 
 def intrinsics(args: dict) -> tuple[np.ndarray, float]:
@@ -216,10 +183,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     rgb = read_rgb(args["image"])
     depth = None
     if "depth" in args:
-        depth = read_image(args["depth"], "depth image", cv2.IMREAD_UNCHANGED)
-        if depth.ndim != 2:
-            raise SystemExit(f"tripose.predict: depth image {args['depth']} must have one channel, got {depth.shape}")
-        depth = depth.astype(np.float32) * scale
+        from tripose.data.images import read_depth
+
+        try:
+            depth = read_depth(args["depth"], scale)
+        except (FileNotFoundError, ValueError) as e:
+            raise SystemExit(f"tripose.predict: {e}") from None
     from tripose.predictor import Predictor, PredictorWarning
     from tripose.run.folders import RunDirError, parse_members
 

@@ -226,6 +226,11 @@ class Predictor:
         self.network_configs: list[dict] | None = None
         self.symmetries: list[torch.Tensor] | None = None
         self.source: dict | None = None
+        # The objects' dataset ids (BOP obj_id; 1..N where the source has none) and (N, 3) where
+        # each one's source model has its origin in the mesh frame of the poses, metres (the meshes
+        # were centred on their box for rendering): BOP results give t - R @ origins[obj].
+        self.obj_ids: list[int] = list(range(1, len(names) + 1))
+        self.origins = np.zeros((len(names), 3))
 
         check_crop(crop)
         if crop == "box" and (db.centre is None or db.focal is None):
@@ -289,6 +294,7 @@ class Predictor:
         ``pose_refine``: how poses are refined against the image (the class's argument; default
         the run's ``retrieval.pose_refine``); the objects' meshes come from the run's data source.
         """
+        from tripose.data.bop import BopObjects
         from tripose.run.builders import build_datamodule, retrieval_settings
         from tripose.run.folders import (
             compose_run,
@@ -319,6 +325,9 @@ class Predictor:
         # What save() needs beyond the Predictor's own state: how to build its networks again,
         # and what a user of the model file may want to know of its objects and origin.
         p.network_configs = network_configs(cfg, members)
+        if isinstance(dm.objects, BopObjects):
+            p.obj_ids = [int(o) for o in dm.objects.obj_ids]
+            p.origins = np.stack([dm.objects.centre(o) for o in p.obj_ids]).astype(np.float64)
         p.symmetries = [torch.as_tensor(np.asarray(x, np.float32)) for x in dm.symmetries] if dm.symmetries else None
         p.source = {"run": Path(run_dir).name, "checkpoint": ckpt_path.name, "data": str(cfg.data.name)}
         return p
@@ -370,6 +379,8 @@ class Predictor:
             },
             "objects": {
                 "names": list(self.names),
+                "ids": list(self.obj_ids),
+                "origins": torch.from_numpy(np.asarray(self.origins, np.float64)),
                 "symmetries": self.symmetries,
                 "meshes": None if self.meshes is None else [
                     None if m is None else {"vertices": torch.as_tensor(np.asarray(m.vertices, np.float32)),
@@ -443,6 +454,7 @@ class Predictor:
         if e is not None:
             p.verify_grow = dict(zip(e["grow_angles"], e["grow"]))
         p.names = list(o["names"])
+        p.obj_ids, p.origins = [int(i) for i in o["ids"]], o["origins"].numpy()
         p.meshes = None if o["meshes"] is None else [
             None if m is None else trimesh.Trimesh(m["vertices"].numpy().astype(np.float64), m["faces"].numpy(), process=False)
             for m in o["meshes"]]
