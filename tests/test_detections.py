@@ -26,7 +26,8 @@ def write(tmp_path, entries, name="dets.json"):
 def test_detections_grouped_by_frame(tmp_path):
     dets = read_detections(write(tmp_path, GOOD), obj_ids=[1, 5], frames={(2, 3), (2, 7)})
     assert sorted(dets) == [(2, 3), (2, 7)]
-    assert dets[(2, 3)][0] == Detection(2, 3, 5, (10.0, 20.0, 30.5, 40.0), 0.9)
+    assert dets[(2, 3)][0] == Detection(2, 3, 5, (10.0, 20.0, 30.5, 40.0), 0.9, 0)
+    assert [d.entry for ds in dets.values() for d in ds] == list(range(len(GOOD)))
     assert [d.obj_id for d in dets[(2, 3)]] == [5, 1] and dets[(2, 7)][0].score == 1.0
 
 

@@ -31,7 +31,7 @@ import yaml
 if TYPE_CHECKING:
     import trimesh
 
-KEYS = ("run_dir", "model", "image", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
+KEYS = ("run_dir", "model", "image", "images", "out", "K", "camera", "bbox", "center", "depth", "depth_scale", "ckpt", "k", "device",
         "detections", "image_id", "scene_id", "ensemble", "draw", "refine")
 #: ``refine=``: how each pose is refined against the image (:mod:`tripose.refine`).
 REFINE = ("auto", "colour", "depth", "none")
@@ -79,8 +79,8 @@ def parse(argv: list[str]) -> dict:
             near = difflib.get_close_matches(k, KEYS, n=1, cutoff=0.6)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise SystemExit(f"tripose.predict: unknown key {k!r}{hint}; keys: {', '.join(KEYS)}")
-        out[k] = yaml.safe_load(v) if k not in ("run_dir", "model", "image", "depth", "camera", "ckpt", "device",
-                                                 "detections", "ensemble", "draw") else v
+        out[k] = yaml.safe_load(v) if k not in ("run_dir", "model", "image", "images", "out", "depth", "camera", "ckpt",
+                                                 "device", "detections", "ensemble", "draw") else v
     if ("run_dir" in out) == ("model" in out):
         raise SystemExit("tripose.predict: give the trained run (run_dir=<run>) or its model file (model=<file>), "
                          + ("not both" if "run_dir" in out else "one of them"))
@@ -89,8 +89,13 @@ def parse(argv: list[str]) -> dict:
             if key in out:
                 raise SystemExit(f"tripose.predict: {key}= goes with run_dir=: a model file holds the networks "
                                  f"it was exported with (tripose-export ... {key}=...)")
-    if "image" not in out:
-        raise SystemExit("tripose.predict: image=... is required")
+    if ("image" in out) == ("images" in out):
+        raise SystemExit("tripose.predict: give one image (image=<file>) or a folder of them (images=<dir> "
+                         "detections=<file> out=<dir>)" + (", not both" if "image" in out else ""))
+    if "images" in out:
+        return _check_folder_args(out)
+    if "out" in out:
+        raise SystemExit("tripose.predict: out=<dir> goes with images=<dir>: one image's answer is printed as JSON")
     if "K" not in out and "camera" not in out:
         raise SystemExit("tripose.predict: give the intrinsics, K=[fx,fy,cx,cy] or camera=<BOP camera.json>")
     if "detections" in out:
@@ -113,6 +118,24 @@ def parse(argv: list[str]) -> dict:
 def warn(message: str) -> None:
     """A warning for the CLI's user, on stderr (stdout carries the JSON alone)."""
     print(f"tripose.predict: warning: {message}", file=sys.stderr)
+
+
+def _check_folder_args(out: dict) -> dict:
+    """The folder mode's arguments: detections and out are needed, one image's keys are not."""
+    for key in ("detections", "out"):
+        if key not in out:
+            raise SystemExit(f"tripose.predict: images=<dir> needs {key}=<{'BOP detections.json' if key == 'detections' else 'dir'}>"
+                             f" (the boxes of its images, and where the results go)")
+    for key in ("bbox", "center", "image_id", "scene_id"):
+        if key in out:
+            raise SystemExit(f"tripose.predict: {key}= is for one image; with images=<dir> the detections file gives "
+                             "each image's boxes")
+    if "camera" in out:
+        raise SystemExit("tripose.predict: with images=<dir>, K comes from each BOP scene's scene_camera.json or K=[fx,fy,cx,cy]")
+    if "draw" in out and Path(out["draw"]).suffix.lower() in (".png", ".jpg", ".jpeg"):
+        raise SystemExit(f"tripose.predict: with images=<dir>, draw=<dir> is the folder of the pictures, one per image: "
+                         f"not {out['draw']}")
+    return out
 
 
 def read_rgb(path: str) -> np.ndarray:
@@ -171,14 +194,78 @@ def detection_boxes(args: dict) -> tuple[list[list[float]], list[dict]]:
     return [list(d.bbox) for d in ds], [{"score": d.score, "category_id": d.obj_id} for d in ds]
 
 
-def main(argv: list[str] | None = None) -> list[dict]:
+def load_predictor(args: dict):
+    """The Predictor of ``model=`` (a model file) or ``run_dir=`` (a run), with ``k``, ``device``
+    and ``refine`` as given."""
+    from tripose.predictor import Predictor
+    from tripose.run.folders import parse_members
+
+    refine = args.get("refine")
+    with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
+        if "model" in args:
+            return Predictor.load(args["model"], device=str(args.get("device", "auto")),
+                                  pose_refine=None if refine is None else str(refine), k=int(args["k"]) if "k" in args else None)
+        return Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")), k=int(args["k"]) if "k" in args else None,
+                                  device=str(args.get("device", "auto")), ensemble=parse_members(args.get("ensemble")),
+                                  pose_refine=None if refine is None else str(refine))
+
+
+@contextlib.contextmanager
+def predictor_warnings():
+    """The Predictor's warnings as the CLI's own lines on stderr, each message once; others as
+    Python shows them."""
+    from tripose.predictor import PredictorWarning
+
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", PredictorWarning)  # each shown; the Predictor gives its own once
+            yield
+    finally:
+        # After the recording ends (inside it, showing a warning would record it again).
+        shown = set()
+        for w in caught:
+            if not issubclass(w.category, PredictorWarning):
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            elif str(w.message) not in shown:
+                shown.add(str(w.message))
+                warn(str(w.message))
+
+
+def predict_images(args: dict) -> dict:
+    """``images=<dir> detections=<file> out=<dir> [draw=<dir>]``: every detection's pose, written
+    as BOP results and JSON lines (:mod:`tripose.run.predict_folder`); returns a summary, printed."""
+    from tripose.data.detections import read_detections
+    from tripose.data.image_folder import ImageFolder
+    from tripose.geometry.camera import as_intrinsics
+    from tripose.run.folders import RunDirError
+    from tripose.run.predict_folder import predict_folder
+
+    try:
+        K = as_intrinsics(args["K"]) if "K" in args else None
+        folder = ImageFolder(args["images"], K=K, depth_scale=args.get("depth_scale"), depth_dir=args.get("depth"))
+        with predictor_warnings():
+            p = load_predictor(args)
+            dets = read_detections(args["detections"], obj_ids=p.obj_ids)
+            res = predict_folder(p, folder, dets, args["detections"], args["out"], args.get("draw"), warn)
+    except (RunDirError, ValueError, FileNotFoundError) as e:
+        raise SystemExit(f"tripose.predict: {e}") from None
+    summary = {"images": res.images, "detections": res.detections, "detections_per_s": round(res.per_second, 2),
+               "csv": str(res.csv), "jsonl": str(res.jsonl), "drawings": len(res.drawings)}
+    print(json.dumps(summary))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> list[dict] | dict:
     args = parse(sys.argv[1:] if argv is None else argv)
-    extra = None
-    if "detections" in args:
-        args["bbox"], extra = detection_boxes(args)
     refine = args.get("refine")
     if refine is not None and refine not in REFINE:
         raise SystemExit(f"tripose.predict: refine={refine}: must be one of {', '.join(REFINE)}")
+    if "images" in args:
+        return predict_images(args)
+    extra = None
+    if "detections" in args:
+        args["bbox"], extra = detection_boxes(args)
     K, scale = intrinsics(args)
     rgb = read_rgb(args["image"])
     depth = None
@@ -189,40 +276,19 @@ def main(argv: list[str] | None = None) -> list[dict]:
             depth = read_depth(args["depth"], scale)
         except (FileNotFoundError, ValueError) as e:
             raise SystemExit(f"tripose.predict: {e}") from None
-    from tripose.predictor import Predictor, PredictorWarning
-    from tripose.run.folders import RunDirError, parse_members
+    from tripose.run.folders import RunDirError
+    from tripose.run.outputs import rounded
 
-    caught: list[warnings.WarningMessage] = []
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", PredictorWarning)  # each shown; the Predictor gives its own once
-            with contextlib.redirect_stdout(sys.stderr):  # stdout carries the JSON alone
-                if "model" in args:
-                    p = Predictor.load(args["model"], device=str(args.get("device", "auto")),
-                                       pose_refine=None if refine is None else str(refine),
-                                       k=int(args["k"]) if "k" in args else None)
-                else:
-                    p = Predictor.from_run(args["run_dir"], str(args.get("ckpt", "best")),
-                                           k=int(args["k"]) if "k" in args else None, device=str(args.get("device", "auto")),
-                                           ensemble=parse_members(args.get("ensemble")),
-                                           pose_refine=None if refine is None else str(refine))
-                if "draw" in args and getattr(p, "meshes", None) is None:
-                    raise SystemExit(f"tripose.predict: draw={args['draw']}: this run's meshes are not available "
-                                     "(the Predictor holds no object models), so no pose can be drawn: run without draw=")
-                out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
+        with predictor_warnings():
+            p = load_predictor(args)
+            if "draw" in args and getattr(p, "meshes", None) is None:
+                raise SystemExit(f"tripose.predict: draw={args['draw']}: this run's meshes are not available "
+                                 "(the Predictor holds no object models), so no pose can be drawn: run without draw=")
+            out = p.predict(rgb, K, bbox=args.get("bbox"), center=args.get("center"), depth=depth)
     except (RunDirError, ValueError, FileNotFoundError) as e:
         raise SystemExit(f"tripose.predict: {e}") from None
-    finally:
-        # After the recording ends (inside it, showing a warning would record it again): the
-        # Predictor's warnings as the CLI's own lines, each message once; others as Python shows them.
-        shown = set()
-        for w in caught:
-            if not issubclass(w.category, PredictorWarning):
-                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-            elif str(w.message) not in shown:
-                shown.add(str(w.message))
-                warn(str(w.message))
-    res = [_rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
+    res = [rounded(o.to_dict()) for o in (out if isinstance(out, list) else [out])]
     if extra is not None:  # the detector's own fields beside tripose's answer
         res = [{**r, "detector": e} for r, e in zip(res, extra)]
     if "draw" in args:
@@ -240,29 +306,14 @@ def draw(path: str, rgb: np.ndarray, K: np.ndarray, meshes: list[trimesh.Trimesh
         meshes: trimesh meshes by object index, metres, in the predictions' object frame.
         predictions: dicts with obj, name, R (3, 3), t (3,), and optionally refined.
     """
-    from tripose.analysis.overlay import colours, draw_pose, save_image
+    from tripose.analysis.overlay import draw_predictions, save_image
 
-    img = rgb
-    for d, colour in zip(predictions, colours(len(predictions))):
-        mesh = meshes[d["obj"]]
-        label = d["name"] + (" refined" if d.get("refined") is True else "")
-        img = draw_pose(img, K, mesh.vertices, mesh.faces, np.asarray(d["R"]), np.asarray(d["t"]), colour, label=label)
+    img = draw_predictions(rgb, K, meshes, predictions)
     try:
         save_image(img, path)
     except OSError as e:
         raise SystemExit(f"tripose.predict: draw={path}: cannot write it ({e})") from None
     print(f"tripose.predict: drew {len(predictions)} detection(s) on {path}", file=sys.stderr)
-
-
-def _rounded(x, digits: int = 6):
-    """Floats rounded for printing (1e-6 is a micrometre, or a millionth of a rotation's entry)."""
-    if isinstance(x, float):
-        return round(x, digits)
-    if isinstance(x, dict):
-        return {k: _rounded(v, digits) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_rounded(v, digits) for v in x]
-    return x
 
 
 def cli() -> None:

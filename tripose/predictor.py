@@ -61,6 +61,9 @@ BOX_FACTOR = 20.0
 #: before a warning: calibrated cameras are within a few percent (LineMOD 1.6%); a transposed
 #: 640x480 image moves it 18% (85 px of 480), a K of another resolution more.
 PRINCIPAL_POINT_TOL = 0.15
+#: Answers kept per detection unless the caller asks for other: the run's ``retrieval.k``, at
+#: least this many (the best and its alternatives, from which refinement draws its hypotheses).
+MIN_K = 5
 #: ``refine=auto``: the refinement used without depth and with it (measured on LM-O's tune crops
 #: and rendered RGB-D scenes: docs/refinement.md).
 AUTO_REFINE = {"colour": "colour", "depth": "depth"}
@@ -311,7 +314,7 @@ class Predictor:
         dm.setup("predict")
         members = [*run_members(run_dir), *ensemble]
         r = cfg.retrieval
-        k = max(int(r.k), 5) if k is None else k
+        k = max(int(r.k), MIN_K) if k is None else k
         refine = bool(r.refine) if refine is None else refine
         tol = r.get("aspect_tol")
         s = retrieval_settings(cfg)  # the verification's keys with their defaults

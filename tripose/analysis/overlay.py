@@ -176,6 +176,25 @@ def colours(n: int) -> list[tuple[int, int, int]]:
     return [*_PALETTE[:n], *(tuple(int(round(255 * c)) for c in rgb) for rgb in extra)]
 
 
+def draw_predictions(rgb: np.ndarray, K: np.ndarray, meshes: Sequence, predictions: Sequence[dict],
+                     labels: Sequence[str] | None = None) -> np.ndarray:
+    """A copy of ``rgb`` with each prediction's outline, axes and label drawn, each in a colour of
+    its own (:func:`colours`).
+
+    Args:
+        rgb: (H, W, 3) uint8; K: (3, 3).
+        meshes: meshes (``vertices``, ``faces``) by object index, metres, in the predictions' object frame.
+        predictions: dicts with obj, name, R (3, 3), t (3,), and optionally refined.
+        labels: one text per prediction; default its name, with " refined" where it was.
+    """
+    img = rgb
+    for i, (d, colour) in enumerate(zip(predictions, colours(len(predictions)))):
+        mesh = meshes[d["obj"]]
+        label = labels[i] if labels is not None else d["name"] + (" refined" if d.get("refined") is True else "")
+        img = draw_pose(img, K, mesh.vertices, mesh.faces, np.asarray(d["R"]), np.asarray(d["t"]), colour, label=label)
+    return img
+
+
 def _window(box: Sequence[float], margin: float) -> tuple[int, int, int]:
     """The square crop around ``box`` [x, y, w, h]: its top-left pixel (x0, y0) and side."""
     x, y, w, h = (float(v) for v in box)

@@ -19,13 +19,15 @@ from pathlib import Path
 
 @dataclass(frozen=True)
 class Detection:
-    """One detector box: the frame, the detector's object id, [x, y, w, h] pixels, its score."""
+    """One detector box: the frame, the detector's object id, [x, y, w, h] pixels, its score, and
+    its position in the file (``entry``, from 0: what an error about it names)."""
 
     scene_id: int
     im_id: int
     obj_id: int
     bbox: tuple[float, float, float, float]
     score: float
+    entry: int = -1
 
 
 def _number(v, where: str, key: str) -> float:
@@ -90,5 +92,5 @@ def read_detections(
         if frames is not None and frame not in frames:
             raise ValueError(f"{where}: scene {frame[0]} image {frame[1]} is not a frame of the data "
                              "(data.split, data.scenes)")
-        out.setdefault(frame, []).append(Detection(frame[0], frame[1], ids["category_id"], (x, y, w, h), score))
+        out.setdefault(frame, []).append(Detection(frame[0], frame[1], ids["category_id"], (x, y, w, h), score, i))
     return out

@@ -15,7 +15,7 @@ from tripose.data.bop import BopObjects, bop_results_csv, results_filename
 from tripose.data.detections import read_detections
 from tripose.data.tune_split import ROLES
 from tripose.metrics.bop_errors import PoseErrors
-from tripose.predictor import Predictor
+from tripose.predictor import MIN_K, Predictor
 from tripose.retrieval.index import Index
 from tripose.run.builders import retrieval_settings
 
@@ -74,7 +74,7 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index | None, out_di
     if info is None or not isinstance(objects, BopObjects):
         raise ValueError(f"export=bop needs a BOP data source (data=linemod), not data={cfg.data.name}")
     settings = retrieval_settings(cfg)  # the verification's keys with their defaults
-    p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(2, int(cfg.retrieval.k)),
+    p = Predictor(net, dm.fmt, dm.sets["db"], dm.names, int(cfg.patch.size), max(MIN_K, int(cfg.retrieval.k)),
                   bool(cfg.retrieval.refine), bf16, index=index,  # the templates embedded above (None: here)
                   crop=dm.patch.crop, box_scale=dm.patch.box_scale, vote=bool(cfg.retrieval.get("vote", False)),
                   device=str(next(net.parameters()).device), aspect_tol=cfg.retrieval.get("aspect_tol"),

@@ -75,3 +75,15 @@ def bop_line(metrics: dict, prefix: str) -> str:
                      ("add_s_0.1d", "ADD(-S) < 0.1d")):
         parts.append(f"{label} {metrics[f'{prefix}/{k}']:.3f}{_ci(metrics, f'{prefix}/{k}')}")
     return ", ".join(parts)
+
+
+def rounded(x, digits: int = 6):
+    """Floats in nested dicts and lists rounded for printing (1e-6 is a micrometre, or a millionth
+    of a rotation's entry)."""
+    if isinstance(x, float):
+        return round(x, digits)
+    if isinstance(x, dict):
+        return {k: rounded(v, digits) for k, v in x.items()}
+    if isinstance(x, list):
+        return [rounded(v, digits) for v in x]
+    return x
