@@ -199,3 +199,105 @@ def test_predict_takes_the_model_file(exported, tmp_path):
     nomodel = predict(f"model={img}", f"image={img}", k, box)
     assert nomodel.returncode != 0 and "is not a tripose model file" in nomodel.stderr
     assert "Traceback" not in nomodel.stderr
+
+
+# --- folders of images and detection files --------------------------------------------------------
+def _gt_detections(root, path, **changes):
+    """A BOP detections file of the fixture's GT boxes (its entries' keys changed by ``changes``:
+    entry index -> dict update)."""
+    from tripose.data.bop import BopObjects
+
+    objs = BopObjects(root, min_visib=0.5)
+    dets = [{"scene_id": s, "image_id": f, "category_id": objs.obj_ids[o], "bbox": [float(v) for v in objs.instance_box(s, f, k)],
+             "score": 0.9 - 0.1 * i} for i, (s, f, k, o, _, _, _) in enumerate(objs._kept())]
+    for i, update in changes.items():
+        dets[int(i)].update(update)
+    path.write_text(json.dumps(dets))
+    return path
+
+
+def _predict(*args):
+    return subprocess.run([sys.executable, "-m", "tripose.predict", *map(str, args)], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_a_folder_and_its_detections_give_the_bop_results_of_tripose_evaluate(exported, tmp_path):
+    run, root, base = exported
+    dets = _gt_detections(root, tmp_path / "dets.json")
+    out = _predict(f"model={base / 'm.tripose'}", f"images={root / 'test'}", f"detections={dets}", f"out={tmp_path / 'res'}",
+                   f"draw={tmp_path / 'draw'}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    summary = json.loads(out.stdout)
+    assert summary["images"] == 6 and summary["detections"] == 6 and summary["detections_per_s"] > 0
+    assert "detections/s" in out.stderr  # the progress bar
+    csv = (tmp_path / "res" / "tripose_bop-test.csv").read_text().splitlines()
+    lines = [json.loads(x) for x in (tmp_path / "res" / "predictions.jsonl").read_text().splitlines()]
+    assert csv[0] == "scene_id,im_id,obj_id,score,R,t,time" and len(csv) == 7 and len(lines) == 6
+    assert [x["entry"] for x in lines] == list(range(6)) and all(x["refined"] for x in lines)
+    assert [x["detector"]["score"] for x in lines] == pytest.approx([0.9 - 0.1 * i for i in range(6)])
+    assert sorted(p.name for p in (tmp_path / "draw").iterdir()) == [f"000001_{f:06d}.png" for f in range(6)]
+    # tripose-evaluate on the same detections writes the same estimates (its time column aside).
+    ev = subprocess.run([sys.executable, "-m", "tripose.evaluate", f"run_dir={run}", f"out={tmp_path / 'ev'}", "export=bop",
+                         f"detections={dets}", f"paths.cache_dir={base / 'cache'}"], cwd=ROOT, capture_output=True, text=True,
+                        timeout=600)
+    assert ev.returncode == 0, ev.stderr[-3000:]
+    want = (tmp_path / "ev" / "tripose_bop-test.csv").read_text().splitlines()
+    strip = lambda rows: [r.rsplit(",", 1)[0] for r in rows]  # noqa: E731
+    assert strip(csv) == strip(want)
+
+
+def test_a_plain_folder_takes_one_K_and_ids_from_the_file_names(exported, tmp_path):
+    import cv2
+
+    _, root, base = exported
+    frames = _frames(root)
+    (tmp_path / "imgs").mkdir()
+    for i, (rgb, _, _) in enumerate(frames[:2]):
+        cv2.imwrite(str(tmp_path / "imgs" / f"frame_{i + 10}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    K = frames[0][1]
+    dets = [{"scene_id": 7, "image_id": 10 + i, "category_id": 1, "bbox": f[2][0], "score": 1.0} for i, f in enumerate(frames[:2])]
+    (tmp_path / "d.json").write_text(json.dumps(dets))
+    args = [f"model={base / 'm.tripose'}", f"images={tmp_path / 'imgs'}", f"detections={tmp_path / 'd.json'}",
+            f"out={tmp_path / 'res'}"]
+    no_k = _predict(*args)
+    assert no_k.returncode != 0 and "holds plain image files: give their intrinsics, K=[fx,fy,cx,cy]" in no_k.stderr
+    out = _predict(*args, f"K=[{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}]")
+    assert out.returncode == 0, out.stderr[-3000:]
+    rows = (tmp_path / "res" / "tripose_imgs-test.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[:2] for r in rows] == [["7", "10"], ["7", "11"]]
+
+
+def test_bad_folder_input_names_the_file_and_entry_and_writes_nothing(exported, tmp_path):
+    _, root, base = exported
+    model = f"model={base / 'm.tripose'}"
+
+    def fails(dets, images=root / "test"):
+        res = tmp_path / "res"
+        out = _predict(model, f"images={images}", f"detections={dets}", f"out={res}")
+        assert out.returncode != 0 and "Traceback" not in out.stderr
+        assert not res.exists() or not any(res.iterdir()), "a failed run left results behind"
+        return out.stderr
+
+    d = tmp_path / "d.json"
+    err = fails(_gt_detections(root, d, **{"2": {"category_id": 99}}))
+    assert f"{d}: entry 2: category_id 99 is not an object of this dataset" in err
+    err = fails(_gt_detections(root, d, **{"3": {"image_id": 77}}))
+    assert f"{d}: entry 3 (scene 1, image 77," in err and "no such image" in err
+    err = fails(_gt_detections(root, d, **{"4": {"bbox": [5000.0, 5000.0, 40.0, 40.0]}}))
+    assert f"{d}: entry 4 (scene 1, image 4, bbox [5000.0, 5000.0, 40.0, 40.0]): bbox" in err and "no pixel inside" in err
+    d.write_text(json.dumps([{"scene_id": 1, "image_id": 0, "category_id": 1, "score": 1.0}]))
+    assert f"{d}: entry 0: lacks bbox" in fails(d)
+    # An image that cannot be read: a copy of the split with one frame's file broken.
+    broken = tmp_path / "broken" / "test"
+    shutil.copytree(root / "test", broken)
+    bad = sorted((broken / "000001" / "rgb").iterdir())[1]
+    bad.write_bytes(b"not a png")
+    err = fails(_gt_detections(root, d), images=broken)
+    assert f"{d}: entry 1 (scene 1, image 1," in err and f"cannot read image {bad}" in err
+    # Keys of one image with a folder, and a drawing named like a file.
+    both = _predict(model, f"images={root / 'test'}", f"detections={d}", f"out={tmp_path / 'r'}", "bbox=[1,2,3,4]")
+    assert both.returncode != 0 and "bbox= is for one image" in both.stderr
+    png = _predict(model, f"images={root / 'test'}", f"detections={d}", f"out={tmp_path / 'r'}", "draw=x.png")
+    assert png.returncode != 0 and "draw=<dir> is the folder of the pictures" in png.stderr
+    no_out = _predict(model, f"images={root / 'test'}", f"detections={d}")
+    assert no_out.returncode != 0 and "images=<dir> needs out=<dir>" in no_out.stderr
