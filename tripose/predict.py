@@ -1,5 +1,8 @@
 """Prediction entry point: object and 6D pose of detections in an image, printed as JSON.
 
+``python -m tripose.predict (run_dir=<run> | model=<file>) images=<dir> detections=<json> out=<dir> [draw=<dir>]``
+answers every detection of a folder of images instead (:mod:`tripose.run.predict_folder`).
+
 ``python -m tripose.predict (run_dir=<run> | model=<file>) image=<rgb.png> (K=[fx,fy,cx,cy] | camera=<camera.json>)
 bbox=[x,y,w,h] [center=[u,v]] [depth=<depth.png> depth_scale=0.001] [ckpt=best] [k=<n>] [ensemble=<run>,...]
 [draw=<out.png>]``
@@ -40,6 +43,8 @@ USAGE = """usage: tripose-predict (run_dir=<run> | model=<file>) image=<rgb.png>
                       [device=auto|cpu|cuda] [ensemble=<run>[,<run>...]] [draw=<out.png>]
                       [refine=auto|colour|depth|none]
        tripose-predict ... detections=<BOP detections.json> image_id=<n> [scene_id=<n>]   (instead of bbox)
+       tripose-predict (run_dir=<run> | model=<file>) images=<dir> detections=<BOP detections.json> out=<dir>
+                      [K=[fx,fy,cx,cy]] [depth=<dir>] [draw=<dir>]   (a folder: BOP results CSV and JSON lines)
        (or python -m tripose.predict ...)
 
 The object and 6D pose (R, t in metres, camera frame) of each detection, printed as JSON.
@@ -61,6 +66,10 @@ scenes) from a BOP default-detection file; each answer then carries the detector
 category_id. ensemble joins other runs (e.g. other seeds of the same recipe): their best
 checkpoints' descriptors are matched beside the run's. draw writes the image (.png or .jpg) with
 each detection's predicted outline, axes (x red, y green, z blue) and object name drawn over it.
+images is a BOP split (NNNNNN/rgb/ scene folders with scene_camera.json), one BOP scene, or plain
+image files (with K=; image ids from the numbers ending their names): every detection of the file
+gets its pose, one network batch per image, written to out as tripose_<dataset>-<split>.csv (BOP19)
+and predictions.jsonl; draw=<dir> writes a picture per image.
 Example: tripose-predict run_dir=outputs/lmo_colour/runs/<time> image=000003.png \\
            camera=lmo/camera.json bbox=[287,149,48,59]"""
 
