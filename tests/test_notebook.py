@@ -22,6 +22,9 @@ def test_demo_notebook_executes(tmp_path, monkeypatch):
     assert not [o for o in outputs if o.output_type == "error"]
     text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
     assert "rotation error" in text and "classification" in text
+    # The model file answers as the run, and poses two objects of one photo.
+    assert "from the model file: " in text and "the same pose as the run's: True" in text
+    assert text.count("(true toy") >= 3 and (tmp_path / "run" / "toy.tripose").is_file()
     images = [o for o in outputs if "image/png" in o.get("data", {})]
-    assert len(images) >= 3  # histogram, confusion matrix, the predicted pose
+    assert len(images) >= 4  # histogram, confusion matrix, the predicted pose, the drawn poses
     check_figures(json.loads((tmp_path / "run" / "eval" / "toy" / "metrics.json").read_text()))
