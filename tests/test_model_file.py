@@ -192,11 +192,14 @@ def test_predict_takes_the_model_file(exported, tmp_path):
     ans = json.loads(a.stdout)
     assert ans["refined"] is True and ans["obj"] in (0, 1) and (tmp_path / "d.png").stat().st_size > 1000
     # Bad input: both sources, a run's key with a model file, a file that is no model.
-    both = predict(f"model={base / 'm.tripose'}", f"run_dir={run}", f"image={img}", k, box)
-    assert both.returncode != 0 and "not both" in both.stderr
-    ck = predict(f"model={base / 'm.tripose'}", "ckpt=last", f"image={img}", k, box)
-    assert ck.returncode != 0 and "ckpt= goes with run_dir=" in ck.stderr
-    nomodel = predict(f"model={img}", f"image={img}", k, box)
+    from tripose.predict import main
+
+    for args, said in (([f"model={base / 'm.tripose'}", f"run_dir={run}"], "not both"),
+                       ([f"model={base / 'm.tripose'}", "ckpt=last"], "ckpt= goes with run_dir="),
+                       ([f"model={img}"], "is not a tripose model file")):
+        with pytest.raises(SystemExit, match=said):
+            main([*args, f"image={img}", k, box])
+    nomodel = predict(f"model={img}", f"image={img}", k, box)  # as a command: one line, no traceback
     assert nomodel.returncode != 0 and "is not a tripose model file" in nomodel.stderr
     assert "Traceback" not in nomodel.stderr
 
@@ -268,36 +271,39 @@ def test_a_plain_folder_takes_one_K_and_ids_from_the_file_names(exported, tmp_pa
 
 
 def test_bad_folder_input_names_the_file_and_entry_and_writes_nothing(exported, tmp_path):
+    from tripose.predict import main
+
     _, root, base = exported
     model = f"model={base / 'm.tripose'}"
 
-    def fails(dets, images=root / "test"):
+    def fails(*args) -> str:
+        with pytest.raises(SystemExit) as e:
+            main([model, *map(str, args)])
         res = tmp_path / "res"
-        out = _predict(model, f"images={images}", f"detections={dets}", f"out={res}")
-        assert out.returncode != 0 and "Traceback" not in out.stderr
         assert not res.exists() or not any(res.iterdir()), "a failed run left results behind"
-        return out.stderr
+        return str(e.value)
+
+    def with_dets(dets, images=root / "test"):
+        return fails(f"images={images}", f"detections={dets}", f"out={tmp_path / 'res'}")
 
     d = tmp_path / "d.json"
-    err = fails(_gt_detections(root, d, **{"2": {"category_id": 99}}))
+    err = with_dets(_gt_detections(root, d, **{"2": {"category_id": 99}}))
     assert f"{d}: entry 2: category_id 99 is not an object of this dataset" in err
-    err = fails(_gt_detections(root, d, **{"3": {"image_id": 77}}))
+    err = with_dets(_gt_detections(root, d, **{"3": {"image_id": 77}}))
     assert f"{d}: entry 3 (scene 1, image 77," in err and "no such image" in err
-    err = fails(_gt_detections(root, d, **{"4": {"bbox": [5000.0, 5000.0, 40.0, 40.0]}}))
+    err = with_dets(_gt_detections(root, d, **{"4": {"bbox": [5000.0, 5000.0, 40.0, 40.0]}}))
     assert f"{d}: entry 4 (scene 1, image 4, bbox [5000.0, 5000.0, 40.0, 40.0]): bbox" in err and "no pixel inside" in err
     d.write_text(json.dumps([{"scene_id": 1, "image_id": 0, "category_id": 1, "score": 1.0}]))
-    assert f"{d}: entry 0: lacks bbox" in fails(d)
+    assert f"{d}: entry 0: lacks bbox" in with_dets(d)
     # An image that cannot be read: a copy of the split with one frame's file broken.
     broken = tmp_path / "broken" / "test"
     shutil.copytree(root / "test", broken)
     bad = sorted((broken / "000001" / "rgb").iterdir())[1]
     bad.write_bytes(b"not a png")
-    err = fails(_gt_detections(root, d), images=broken)
+    err = with_dets(_gt_detections(root, d), images=broken)
     assert f"{d}: entry 1 (scene 1, image 1," in err and f"cannot read image {bad}" in err
-    # Keys of one image with a folder, and a drawing named like a file.
-    both = _predict(model, f"images={root / 'test'}", f"detections={d}", f"out={tmp_path / 'r'}", "bbox=[1,2,3,4]")
-    assert both.returncode != 0 and "bbox= is for one image" in both.stderr
-    png = _predict(model, f"images={root / 'test'}", f"detections={d}", f"out={tmp_path / 'r'}", "draw=x.png")
-    assert png.returncode != 0 and "draw=<dir> is the folder of the pictures" in png.stderr
-    no_out = _predict(model, f"images={root / 'test'}", f"detections={d}")
-    assert no_out.returncode != 0 and "images=<dir> needs out=<dir>" in no_out.stderr
+    # Keys of one image with a folder, a drawing named like a file, no out=.
+    folder = [f"images={root / 'test'}", f"detections={d}"]
+    assert "bbox= is for one image" in fails(*folder, f"out={tmp_path / 'r'}", "bbox=[1,2,3,4]")
+    assert "draw=<dir> is the folder of the pictures" in fails(*folder, f"out={tmp_path / 'r'}", "draw=x.png")
+    assert "images=<dir> needs out=<dir>" in fails(*folder)
