@@ -69,36 +69,62 @@ class Shapes(BackgroundNoise):
         }
 
     @staticmethod
-    def _inside(p: dict[str, torch.Tensor], prefix: str, size: int) -> torch.Tensor:
-        """(B, n, S, S) bool: pixels inside each shape."""
-        c = torch.linspace(0, 1, size)
-        ys, xs = torch.meshgrid(c, c, indexing="ij")
-        centre, radius, angle, sides = (p[f"{prefix}_{k}"] for k in ("centre", "radius", "angle", "sides"))
-        dx = xs - centre[..., 0, None, None]
-        dy = ys - centre[..., 1, None, None]
-        ca, sa = torch.cos(angle)[..., None, None], torch.sin(angle)[..., None, None]
-        u, v = ca * dx + sa * dy, -sa * dx + ca * dy
-        ellipse = (u / radius[..., 0, None, None]) ** 2 + (v / radius[..., 1, None, None]) ** 2 <= 1
-        # Regular polygon of circumradius radius[0]: inside if the distance along the polar angle
-        # stays under the polygon's edge at that angle.
-        k = sides.clamp(min=3)[..., None, None]
-        phi = torch.atan2(v, u) % (2 * math.pi / k)
-        edge = radius[..., 0, None, None] * torch.cos(math.pi / k) / torch.cos(phi - math.pi / k)
-        polygon = torch.sqrt(u * u + v * v) <= edge
-        return torch.where(sides[..., None, None] == 0, ellipse, polygon)
+    def _inside(c: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor, angle: torch.Tensor,
+                sides: torch.Tensor) -> torch.Tensor:
+        """(b, S, S) bool: the pixels inside each of b shapes (one per patch), at pixel coordinates
+        ``c`` (S,) in [0, 1]; centre (b, 2), radius (b, 2), angle (b,), sides (b,) as sampled.
+
+        Each test is a sum of a term along x and a term along y, so it is built from (b, S)
+        vectors by one broadcast add per pixel: an ellipse (x', y' in its rotated, radius-scaled
+        frame) is x'^2 + y'^2 <= 1; a regular k-gon of circumradius r is the k half-planes whose
+        normals point at its edges' midpoints, at the apothem r cos(pi / k) (a k-gon with k < 6
+        repeats its first edge for the rest of the six).
+        """
+        b, size = len(sides), len(c)
+        out = torch.empty((b, size, size), dtype=torch.bool)
+        dx = c[None, :] - centre[:, 0, None]  # (b, S) along x
+        dy = c[None, :] - centre[:, 1, None]  # (b, S) along y
+        ell = (sides == 0).nonzero().squeeze(1)
+        if len(ell):
+            ca, sa = torch.cos(angle[ell])[:, None], torch.sin(angle[ell])[:, None]
+            rx, ry = radius[ell, 0, None], radius[ell, 1, None]
+            ex, ey = dx[ell], dy[ell]
+            u = (ca * ex / rx)[:, None, :] + (sa * ey / rx)[:, :, None]
+            v = (-sa * ex / ry)[:, None, :] + (ca * ey / ry)[:, :, None]
+            out[ell] = u * u + v * v <= 1
+        pol = (sides != 0).nonzero().squeeze(1)
+        if len(pol):
+            k, a = sides[pol], angle[pol]
+            px, py = dx[pol], dy[pol]
+            apothem = (radius[pol, 0] * torch.cos(math.pi / k))[:, None, None]
+            inside = None
+            for j in range(6):
+                th = torch.where(j < k, a + (2 * j + 1) * math.pi / k, a + math.pi / k)
+                h = (torch.cos(th)[:, None] * px)[:, None, :] + (torch.sin(th)[:, None] * py)[:, :, None] <= apothem
+                inside = h if inside is None else inside.logical_and_(h)
+            out[pol] = inside
+        return out
 
     def _paint(self, rgb, depth, p, prefix, size, depth_of, only=None):
-        inside = self._inside(p, prefix, size)
-        if only is not None:
-            inside = inside & only[:, None, None, None]
+        """``rgb`` (B, 3, S, S) and ``depth`` (B, 1, S, S) with the ``prefix`` shapes painted over
+        them in the painter's order: each pixel takes the colour and depth of the last shape that
+        covers it. Drawn slot by slot into one index map (a (B, S, S) pass per shape slot, not a
+        (B, n, S, S) tensor), then looked up once."""
+        c = torch.linspace(0, 1, size)
+        centre, radius, angle, sides = (p[f"{prefix}_{k}"] for k in ("centre", "radius", "angle", "sides"))
+        batch, n = sides.shape
+        top = torch.zeros((batch, size, size), dtype=torch.int64)  # 1 + the last covering slot; 0: none
+        for i in range(n):
+            inside = self._inside(c, centre[:, i], radius[:, i], angle[:, i], sides[:, i])
+            if only is not None:
+                inside.logical_and_(only[:, None, None])
+            top.masked_fill_(inside, i + 1)
+        covered = (top > 0)[:, None]
+        idx = (top - 1).clamp_(min=0).view(batch, -1)
         colour, d = p[f"{prefix}_colour"], depth_of(p[f"{prefix}_depth"])
-        weight = inside.to(rgb.dtype)
-        rgb, depth = rgb.clone(), depth.clone()  # the inputs may be expanded views or the caller's
-        for i in range(inside.shape[1]):  # painter's order: later shapes cover earlier ones
-            m = weight[:, i : i + 1]
-            rgb.lerp_(colour[:, i, :, None, None].expand_as(rgb), m)
-            depth.lerp_(d[:, i, None, None, None].expand_as(depth), m)
-        return rgb, depth
+        col = torch.gather(colour, 1, idx[..., None].expand(-1, -1, 3)).transpose(1, 2).reshape(batch, 3, size, size)
+        dep = torch.gather(d, 1, idx).view(batch, 1, size, size)
+        return torch.where(covered, col.to(rgb.dtype), rgb), torch.where(covered, dep.to(depth.dtype), depth)
 
     def draw(self, params, x):
         size = x.shape[-1]
