@@ -105,26 +105,35 @@ class Shapes(BackgroundNoise):
             out[pol] = inside
         return out
 
-    def _paint(self, rgb, depth, p, prefix, size, depth_of, only=None):
-        """``rgb`` (B, 3, S, S) and ``depth`` (B, 1, S, S) with the ``prefix`` shapes painted over
-        them in the painter's order: each pixel takes the colour and depth of the last shape that
-        covers it. Drawn slot by slot into one index map (a (B, S, S) pass per shape slot, not a
-        (B, n, S, S) tensor), then looked up once."""
+    def _cover(self, p: dict[str, torch.Tensor], prefix: str, size: int, only: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, S, S) the painter's order of the ``prefix`` shapes: at each pixel, 1 + the last
+        shape slot that covers it (0: none). Drawn slot by slot into one index map, a (B, S, S)
+        pass per slot rather than a (B, n, S, S) tensor; ``only`` (B,) bool: the samples that get
+        shapes at all."""
         c = torch.linspace(0, 1, size)
         centre, radius, angle, sides = (p[f"{prefix}_{k}"] for k in ("centre", "radius", "angle", "sides"))
         batch, n = sides.shape
-        top = torch.zeros((batch, size, size), dtype=torch.int64)  # 1 + the last covering slot; 0: none
+        top = torch.zeros((batch, size, size), dtype=torch.uint8 if n < 256 else torch.int32)
         for i in range(n):
             inside = self._inside(c, centre[:, i], radius[:, i], angle[:, i], sides[:, i])
             if only is not None:
                 inside.logical_and_(only[:, None, None])
             top.masked_fill_(inside, i + 1)
-        covered = (top > 0)[:, None]
-        idx = (top - 1).clamp_(min=0).view(batch, -1)
-        colour, d = p[f"{prefix}_colour"], depth_of(p[f"{prefix}_depth"])
-        col = torch.gather(colour, 1, idx[..., None].expand(-1, -1, 3)).transpose(1, 2).reshape(batch, 3, size, size)
-        dep = torch.gather(d, 1, idx).view(batch, 1, size, size)
-        return torch.where(covered, col.to(rgb.dtype), rgb), torch.where(covered, dep.to(depth.dtype), depth)
+        return top
+
+    @staticmethod
+    def _lookup(palette: torch.Tensor, top: torch.Tensor) -> torch.Tensor:
+        """(B, C, S, S): each pixel's entry of its sample's (B, m, C) ``palette`` at index ``top`` (B, S, S)."""
+        b, m, ch = palette.shape
+        size = top.shape[-1]
+        # One row lookup into the batch's palettes stacked (B * m, C): cheaper than a gather along
+        # an expanded (B, S * S, C) index.
+        rows = (top.reshape(b, -1).long() + (torch.arange(b) * m)[:, None]).reshape(-1)
+        return palette.reshape(b * m, ch).index_select(0, rows).reshape(b, size * size, ch).transpose(1, 2).reshape(b, ch, size, size)
+
+    def _palette(self, p: dict[str, torch.Tensor], prefix: str, depth_of) -> torch.Tensor:
+        """(B, n, 4) the ``prefix`` shapes' colour and depth."""
+        return torch.cat([p[f"{prefix}_colour"], depth_of(p[f"{prefix}_depth"])[..., None]], -1)
 
     def draw(self, params, x):
         size = x.shape[-1]
@@ -132,10 +141,10 @@ class Shapes(BackgroundNoise):
         spread = self.depth_spread
         behind = lambda u: obj_depth[:, None] - spread / 2 + 1.5 * spread * u  # noqa: E731
         base = params["base"]
-        bg_rgb = base[:, :3, None, None].expand(-1, -1, size, size)
-        bg_depth = (obj_depth[:, None, None, None] + spread * base[:, 3, None, None, None]).expand(-1, -1, size, size)
-        bg_rgb, bg_depth = self._paint(bg_rgb, bg_depth, params, "back", size, behind)
-        return bg_rgb, bg_depth
+        # Index 0 of the palette is the sample's uniform base, under every shape.
+        under = torch.cat([base[:, :3], (obj_depth + spread * base[:, 3])[:, None]], 1)[:, None]
+        out = self._lookup(torch.cat([under, self._palette(params, "back", behind)], 1), self._cover(params, "back", size))
+        return out[:, :3], out[:, 3:]
 
     def apply_transform(self, input, params, flags, transform=None):
         out = super().apply_transform(input, params, flags, transform)
@@ -145,5 +154,10 @@ class Shapes(BackgroundNoise):
         obj_depth = _object_depth(input)
         spread = self.depth_spread
         in_front = lambda u: (obj_depth[:, None] - spread * (0.5 + 0.5 * u)).clamp(min=0)  # noqa: E731
-        rgb, depth = self._paint(rgb, depth, params, "front", input.shape[-1], in_front, only=params["front_on"])
+        top = self._cover(params, "front", input.shape[-1], only=params["front_on"])
+        palette = self._palette(params, "front", in_front)
+        shown = self._lookup(torch.cat([palette[:, :1], palette], 1), top)  # index 0 unused: kept below
+        covered = (top > 0)[:, None]
+        rgb = torch.where(covered, shown[:, :3].to(rgb.dtype), rgb)
+        depth = torch.where(covered, shown[:, 3:].to(depth.dtype), depth)
         return pack(rgb, depth, mask)
