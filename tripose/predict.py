@@ -131,10 +131,9 @@ def warn(message: str) -> None:
 
 def _check_folder_args(out: dict) -> dict:
     """The folder mode's arguments: detections and out are needed, one image's keys are not."""
-    for key in ("detections", "out"):
+    for key, what in (("detections", "<BOP detections.json> (the boxes of its images)"), ("out", "<dir> (where the results go)")):
         if key not in out:
-            raise SystemExit(f"tripose.predict: images=<dir> needs {key}=<{'BOP detections.json' if key == 'detections' else 'dir'}>"
-                             f" (the boxes of its images, and where the results go)")
+            raise SystemExit(f"tripose.predict: images=<dir> needs {key}={what}")
     for key in ("bbox", "center", "image_id", "scene_id"):
         if key in out:
             raise SystemExit(f"tripose.predict: {key}= is for one image; with images=<dir> the detections file gives "
