@@ -111,6 +111,15 @@ def stages(batch: int = 300, repeats: int = 20) -> list[dict]:
     return [{"stage": name, "ms": 1e3 * t} for (name, _), t in zip(calls, times)]
 
 
+#: Batch generation's budget: at most this share of a training step, for every noise (issues 3 and 37).
+TARGET = 0.15
+
+
+def verdicts(rows: list[dict], target: float = TARGET) -> str:
+    """Each noise's batch share of the step against ``target``, e.g. ``none 3.8% (met), shapes 17.4% (NOT met)``."""
+    return ", ".join(f"{r['noise']} {100 * r['ratio']:.1f}% ({'met' if r['ratio'] <= target else 'NOT met'})" for r in rows)
+
+
 def report(rows: list[dict], batch: int, channels, repeats: int = 20) -> str:
     lines = [(f"Batch generation, {batch} triplets, channels {list(channels)}, in-plane roll +-7.5 deg, medians of {repeats} "
               f"calls (torch {torch.__version__}, {torch.get_num_threads()} threads)"),

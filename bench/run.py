@@ -136,6 +136,8 @@ def main() -> None:
                            f"{100 * statistics.median(o['batch_generation_fractal_ratio_runs']):.1f}%"
                            for o in other_machines() if o.get("batch_generation_fractal_ratio_runs")
                            and o.get("machine", "").split(",")[0] != results["machine"].split(",")[0])
+                 + f". Every noise against the same 15% (issue 37), `[rgb, depth]`: "
+                 f"{batch_generation.verdicts(results['batch_generation_rgb_depth'])}"
                  + ". Each figure is the median of 20 calls alternating with training steps, "
                  "so both see the same machine (this VM drifts by 20-30%). What bounds it now: "
                  + " and ".join(f"{r['stage'].split(' (')[0].split(',')[0]} ({r['ms']:.1f} ms)" for r in top) + "; see the stages. "
