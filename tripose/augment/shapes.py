@@ -77,8 +77,7 @@ class Shapes(BackgroundNoise):
         Each test is a sum of a term along x and a term along y, so it is built from (b, S)
         vectors by one broadcast add per pixel: an ellipse (x', y' in its rotated, radius-scaled
         frame) is x'^2 + y'^2 <= 1; a regular k-gon of circumradius r is the k half-planes whose
-        normals point at its edges' midpoints, at the apothem r cos(pi / k) (a k-gon with k < 6
-        repeats its first edge for the rest of the six).
+        normals point at its edges' midpoints, at the apothem r cos(pi / k).
         """
         b, size = len(sides), len(c)
         out = torch.empty((b, size, size), dtype=torch.bool)
@@ -92,14 +91,15 @@ class Shapes(BackgroundNoise):
             u = (ca * ex / rx)[:, None, :] + (sa * ey / rx)[:, :, None]
             v = (-sa * ex / ry)[:, None, :] + (ca * ey / ry)[:, :, None]
             out[ell] = u * u + v * v <= 1
-        pol = (sides != 0).nonzero().squeeze(1)
-        if len(pol):
-            k, a = sides[pol], angle[pol]
-            px, py = dx[pol], dy[pol]
-            apothem = (radius[pol, 0] * torch.cos(math.pi / k))[:, None, None]
+        for k in range(3, 7):  # the k-gons: k half-planes each
+            pol = (sides == k).nonzero().squeeze(1)
+            if not len(pol):
+                continue
+            a, px, py = angle[pol], dx[pol], dy[pol]
+            apothem = (radius[pol, 0] * math.cos(math.pi / k))[:, None, None]
             inside = None
-            for j in range(6):
-                th = torch.where(j < k, a + (2 * j + 1) * math.pi / k, a + math.pi / k)
+            for j in range(k):
+                th = a + (2 * j + 1) * math.pi / k
                 h = (torch.cos(th)[:, None] * px)[:, None, :] + (torch.sin(th)[:, None] * py)[:, :, None] <= apothem
                 inside = h if inside is None else inside.logical_and_(h)
             out[pol] = inside
