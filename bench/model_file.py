@@ -42,9 +42,9 @@ def main() -> None:
     size = Path(a.model).stat().st_size / 2 ** 20
     loads = [float(subprocess.check_output([sys.executable, "-c", LOAD.format(a.model)], text=True).split()[-1]) for _ in range(3)]
     objs = BopObjects(Path(a.images).parent, split=Path(a.images).name, min_visib=0.7)
-    frames = sorted(objs.frames())[: a.frames]
+    frames = set(sorted(objs.frames())[: a.frames])
     dets = [{"scene_id": s, "image_id": f, "category_id": objs.obj_ids[o], "bbox": [float(v) for v in objs.instance_box(s, f, k)],
-             "score": 1.0} for s, f, k, o, _, _, _ in objs._kept() if (s, f) in set(frames)]
+             "score": 1.0} for s, f, k, o, _, _, _ in objs._kept() if (s, f) in frames]
     folder = ImageFolder(a.images)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "dets.json"

@@ -35,7 +35,7 @@ Example: python -m tripose.export run_dir=outputs/demo/runs/<time> out=demo.trip
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from tripose.data.model_file import read_header
+    from tripose.data.model_file import FORMAT
     from tripose.predictor import Predictor
 
     own, overrides = parse_run_args(sys.argv[1:] if argv is None else argv, OWN_KEYS, "tripose.export", USAGE)
@@ -48,9 +48,8 @@ def main(argv: list[str] | None = None) -> Path:
     p = Predictor.from_run(own["run_dir"], own.get("ckpt", "best"), overrides, ensemble=parse_members(own.get("ensemble")),
                            device="cpu")
     size = p.save(out)
-    head = read_header(out)
-    log.info(f"model file {out}: {size / 2 ** 20:.1f} MiB, {head['objects']} objects, {head['templates']} templates, "
-             f"format {head['format']} ({time.perf_counter() - t0:.1f} s)")
+    log.info(f"model file {out}: {size / 2 ** 20:.1f} MiB, {len(p.names)} objects, {len(p.db)} templates, "
+             f"format {FORMAT} ({time.perf_counter() - t0:.1f} s)")
     return out
 
 

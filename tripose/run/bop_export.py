@@ -22,12 +22,13 @@ from tripose.run.builders import retrieval_settings
 log = logging.getLogger(__name__)
 
 
-def _predict_boxes(p: Predictor, rgb: np.ndarray, K: np.ndarray, boxes: list[list[float]], depth: np.ndarray | None,
-                   refused: list[str]) -> list[tuple[int, object]]:
+def predict_boxes(p: Predictor, rgb: np.ndarray, K: np.ndarray, boxes: list[list[float]], depth: np.ndarray | None,
+                  refused: list[tuple[int, str]]) -> list[tuple[int, object]]:
     """(box index, prediction) of a frame's boxes, in one batch; when the Predictor refuses one
     (a detection mostly outside the image, or one whose size puts the object far beyond the
-    training distances), each box alone, the refused ones left out and their messages added to
-    ``refused``: one bad detection costs its own estimate, not the frame's or the export's."""
+    training distances), each box alone, the refused ones left out and (box index, the
+    Predictor's message) added to ``refused``: one bad detection costs its own estimate, not the
+    frame's (``export=bop`` goes on without it; the folder predictor names it and stops)."""
     try:
         return list(enumerate(p.predict(rgb, K, bbox=boxes, depth=depth)))
     except ValueError:
@@ -37,7 +38,7 @@ def _predict_boxes(p: Predictor, rgb: np.ndarray, K: np.ndarray, boxes: list[lis
         try:
             out.append((j, p.predict(rgb, K, bbox=[box], depth=depth)[0]))
         except ValueError as e:
-            refused.append(f"bbox {list(box)}: {e}")
+            refused.append((j, str(e)))
     return out
 
 
@@ -104,7 +105,9 @@ def export_bop(cfg: DictConfig, dm, net, bf16: bool, index: Index | None, out_di
             boxes, scores = [list(d.bbox) for d in found], [d.score for d in found]
         rgb, depth, K, _ = objects.read_frame(scene, frame)
         t0 = time.perf_counter()
-        preds = _predict_boxes(p, rgb, K, boxes, depth, refused) if boxes else []
+        mine: list[tuple[int, str]] = []
+        preds = predict_boxes(p, rgb, K, boxes, depth, mine) if boxes else []
+        refused += [f"bbox {list(boxes[j])}: {e}" for j, e in mine]
         dt = time.perf_counter() - t0
         detections_n, seconds = detections_n + len(boxes), seconds + dt
         estimates, coarse = [], []

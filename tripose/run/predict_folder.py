@@ -31,6 +31,7 @@ from tripose.data.bop import bop_results_csv, results_filename
 from tripose.data.detections import Detection
 from tripose.data.image_folder import Frame, ImageFolder
 from tripose.predictor import Prediction, Predictor
+from tripose.run.bop_export import predict_boxes
 from tripose.run.outputs import rounded
 
 
@@ -73,19 +74,14 @@ def _entry(path: Path, d: Detection) -> str:
 
 def _predict_frame(p: Predictor, rgb: np.ndarray, K: np.ndarray, depth: np.ndarray | None, dets: list[Detection],
                    path: Path) -> list[Prediction]:
-    """The frame's answers in one batch; when the Predictor refuses, the detection it refuses is
-    found and named (file and entry)."""
-    boxes = [list(d.bbox) for d in dets]
-    try:
-        return p.predict(rgb, K, bbox=boxes, depth=depth)
-    except ValueError as e:
-        first = e
-    for d in dets:
-        try:
-            p.predict(rgb, K, bbox=[list(d.bbox)], depth=depth)
-        except ValueError as e:
-            raise ValueError(f"{_entry(path, d)}: {e}") from None
-    raise ValueError(f"{path}: scene {dets[0].scene_id} image {dets[0].im_id}: {first}")
+    """The frame's answers in one batch (:func:`tripose.run.bop_export.predict_boxes`); a detection
+    the Predictor refuses is named (file and entry) and stops the run."""
+    refused: list[tuple[int, str]] = []
+    preds = predict_boxes(p, rgb, K, [list(d.bbox) for d in dets], depth, refused)
+    if refused:
+        j, e = refused[0]
+        raise ValueError(f"{_entry(path, dets[j])}: {e}")
+    return [pr for _, pr in preds]
 
 
 def predict_folder(p: Predictor, folder: ImageFolder, detections: dict[tuple[int, int], list[Detection]],
